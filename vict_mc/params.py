@@ -191,6 +191,9 @@ class Contact:
 _G_COEFFS = {"conical": (4.57, -0.149), "worn": (3.86, -0.115)}
 
 
+MODE_TABLES = ("float64", "float32")
+
+
 @dataclass(frozen=True)
 class Solver:
     """Time integration (Zhai's explicit scheme) and model size."""
@@ -225,6 +228,14 @@ class Solver:
     """Zhai scheme parameter ψ."""
     phi: float = 0.5
     """Zhai scheme parameter φ."""
+    mode_table: str = "float64"
+    """Precision in which the kernel stores the rail's mode shapes at the sleepers, Y_k(x_i):
+    "float64" or "float32". The two products with this table dominate each step and stream it
+    from cache; float32 halves those bytes (about 1.25x the throughput at 500 DOF,
+    reports/performance.md). The model then uses the rounded table throughout (static state,
+    stable step, kernel), so it is exactly a model whose sleeper mode shapes differ from the
+    sines by < 6e-8 relative: P1 and P2 change by ~1e-8 (tests/test_mode_table.py). State and
+    arithmetic stay float64."""
 
     def __post_init__(self) -> None:
         if self.dt is not None:
@@ -256,6 +267,11 @@ class Solver:
             f"expected an integer >= 1, got {self.output_every!r}",
         )
         _check_positive(self, "solver", ("psi", "phi"), allow_zero=("psi", "phi"))
+        _require(
+            self.mode_table in MODE_TABLES,
+            "solver.mode_table",
+            f"expected one of {', '.join(map(repr, MODE_TABLES))}, got {self.mode_table!r}",
+        )
 
 
 @dataclass(frozen=True)

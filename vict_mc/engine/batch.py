@@ -41,10 +41,15 @@ def memory_per_instance(model: Model, histories: bool) -> int:
     R = T // model.case.solver.output_every + 1
     C = _channels(histories, len(model.probes_x))
     floats = (
-        L.VP_LEN + L.st_offsets(N, K)["end"] + 2 * N * K + 4 * (T + 1) + len(model.probes_x) * K
+        L.VP_LEN + L.st_offsets(N, K)["end"] + 4 * (T + 1) + len(model.probes_x) * K
         + R * C + 4 * model.window_len + L.MET_LEN
     )  # fmt: skip
-    return 8 * floats
+    return 8 * floats + 2 * N * K * _table_dtype(model).itemsize
+
+
+def _table_dtype(model: Model) -> np.dtype:
+    """dtype of the kernel's mode-shape table for this model (``solver.mode_table``)."""
+    return np.dtype(model.case.solver.mode_table)
 
 
 def _channels(histories: bool, n_probes: int) -> int:
@@ -52,8 +57,20 @@ def _channels(histories: bool, n_probes: int) -> int:
 
 
 def run_models(models: list[Model], threads: int | None = None) -> list[RawResult]:
-    """Run a batch of models in one kernel launch (instances are independent)."""
+    """Run a batch of models (instances are independent): one kernel launch per table dtype."""
     runtime.init(threads)
+    groups: dict[np.dtype, list[int]] = {}
+    for b, m in enumerate(models):
+        groups.setdefault(_table_dtype(m), []).append(b)
+    out: list[RawResult | None] = [None] * len(models)
+    for dtype, idx in groups.items():
+        for b, res in zip(idx, _run_launch([models[b] for b in idx], dtype), strict=True):
+            out[b] = res
+    return out
+
+
+def _run_launch(models: list[Model], table_dtype: np.dtype) -> list[RawResult]:
+    """One kernel launch over models that share the mode-table dtype."""
     from .kernels import run_batch  # after ti.init
 
     B = len(models)
@@ -78,7 +95,7 @@ def run_models(models: list[Model], threads: int | None = None) -> list[RawResul
     ip = np.zeros((B, L.IP_BASE + max(Pm, 1)), dtype=np.int32)
     vp = np.zeros((B, L.VP_LEN))
     st = np.zeros(st_off[-1])
-    Y = np.zeros(y_off[-1])
+    Y = np.zeros(y_off[-1], dtype=table_dtype)
     z0 = np.zeros((B, 4, Tm + 1))
     Yp = np.zeros((B, max(Pm, 1), Km))
     met = np.zeros((B, L.MET_LEN))

@@ -21,11 +21,21 @@ so after every store it reloads them; flat arrays indexed by offset + i make tha
 loops without stores vectorise, hence the read-only dot products over rows of Y and Yᵀ with the
 results kept in registers, run over N and K rounded up to 16 (zero padding: no scalar tail).
 The other loops store, stay scalar and are arranged for few stores and few read-backs.
+
+The products' multiply-adds go through ``fma.ll`` (a fused multiply-add, linked as LLVM bitcode):
+Taichi's JIT never fuses ``a * b + c`` by itself, and separate multiplies and adds halve the
+products' rate (reports/performance.md). The mode-shape table ``Y`` may be float32 or float64
+(``solver.mode_table``); it is widened to float64 on load, so all arithmetic is float64.
 """
+
+from pathlib import Path
 
 import taichi as ti
 
 from . import layout as L
+
+FMA_BITCODE = Path(__file__).with_name("fma.bc")  # built from fma.ll
+_bc = ti.lang.source_builder.SourceBuilder.from_file(str(FMA_BITCODE))
 
 f64 = ti.f64
 nd1 = ti.types.ndarray(dtype=f64, ndim=1)
@@ -41,7 +51,7 @@ def run_batch(
     ip: ni2,  # (B, IP_LEN) integers per instance
     vp: nd2,  # (B, VP_LEN) scalars per instance
     st: nd1,  # state, forces, ω², supports of all instances (layout.st_offsets)
-    Y: nd1,  # per instance: Y (Np x Kp, row-major), then Yᵀ (Kp x Np)
+    Y: ti.types.ndarray(ndim=1),  # per instance: Y (Np x Kp, row-major), then Yᵀ (Kp x Np); f32 or f64
     z0: nd3,  # (B, 4, T+1) irregularity under each wheel per step
     Yp: nd3,  # (B, P, Kp) mode shapes at the probes
     hist: nd3,  # (B, R, C) decimated histories
@@ -214,6 +224,21 @@ def _support(vp: T, st: T, b, i, Np, ca, x, zl, vl, zn, vn, osl, obl, ofp, ofb, 
 
 
 @ti.func
+def _fma4(a0: ti.template(), a1: ti.template(), a2: ti.template(), a3: ti.template(), Y: T, o0, o1, o2, o3, j, x):
+    """a_r += Y[o_r + j] x for the four rows r, as fused multiply-adds (the products' inner step).
+
+    The accumulators are the caller's variables (``ti.template``); the bitcode call takes its
+    operands as local variables.
+    """
+    y0, y1 = ti.cast(Y[o0 + j], f64), ti.cast(Y[o1 + j], f64)
+    y2, y3 = ti.cast(Y[o2 + j], f64), ti.cast(Y[o3 + j], f64)
+    _bc.fma_acc(a0, y0, x)
+    _bc.fma_acc(a1, y1, x)
+    _bc.fma_acc(a2, y2, x)
+    _bc.fma_acc(a3, y3, x)
+
+
+@ti.func
 def _modal_force(vp: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, oy):
     """q̈_k = -ω_k² q_k - Σ_i Frs_i Y_k(x_i) + Σ_j P_j Y_k(x_wj), four modes at a time.
 
@@ -234,10 +259,7 @@ def _modal_force(vp: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, 
         a0, a1, a2, a3 = 0.0, 0.0, 0.0, 0.0
         for i in range(Np):
             f = st[ofp + i]
-            a0 += Y[o0 + i] * f
-            a1 += Y[o1 + i] * f
-            a2 += Y[o2 + i] * f
-            a3 += Y[o3 + i] * f
+            _fma4(a0, a1, a2, a3, Y, o0, o1, o2, o3, i, f)
         for r in ti.static(range(4)):
             kr = k + r
             a = a0
@@ -267,10 +289,7 @@ def _rail_under_sleepers(Y: T, st: T, N, Np, Kp, ca, oq, orl, oy):
         a0, a1, a2, a3 = 0.0, 0.0, 0.0, 0.0
         for k in range(Kp):
             acc = st[oq + ca * Kp + k]  # zero past K
-            a0 += Y[o0 + k] * acc
-            a1 += Y[o1 + k] * acc
-            a2 += Y[o2 + k] * acc
-            a3 += Y[o3 + k] * acc
+            _fma4(a0, a1, a2, a3, Y, o0, o1, o2, o3, k, acc)
         o = orl + ca * Np + i
         st[o] = a0
         if i + 1 < N:
