@@ -66,8 +66,9 @@ def test_unknown_mode_table_is_refused():
 
 def test_kernel_multiply_adds_are_fused():
     """fma.bc really fuses: (1 + e)(1 - e) - 1 is -e² fused and 0 with a rounded product."""
-    if "fma" not in Path("/proc/cpuinfo").read_text().split():  # pragma: no cover - CPUs without FMA
-        pytest.skip("this CPU has no FMA: llvm.fmuladd is a multiply and an add")
+    cpuinfo = Path("/proc/cpuinfo")
+    if not cpuinfo.exists() or "fma" not in cpuinfo.read_text().split():  # pragma: no cover
+        pytest.skip("no x86 FMA here (or not Linux): llvm.fmuladd may be a multiply and an add")
     from vict_mc.engine import runtime
 
     runtime.init(None)
