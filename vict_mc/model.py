@@ -72,7 +72,6 @@ class Model:
     G: float
     P0: float
     dt: float
-    dt_stable: float
     n_steps: int
     z0: np.ndarray
     """Irregularity under each wheel at t_n = n dt, (4, n_steps + 1) [m]."""
@@ -106,6 +105,15 @@ class Model:
 
     def rail_mode_shapes(self, x: np.ndarray) -> np.ndarray:
         return mode_shapes(x, self.K, self.case.track.m, self.supports.length)
+
+    @functools.cached_property
+    def dt_stable(self) -> float:
+        """The stable limit of the time step [s] (:func:`stable_step`, Hertz springs linearised at
+        ``solver.hertz_load_factor`` P0). Computed on first use: the automatic dt needs only a
+        check that ``dt_max / dt_safety`` is stable, unless the limit is below that."""
+        sol = self.case.solver
+        kH = hertz_stiffness(self.G, sol.hertz_load_factor * self.P0)
+        return stable_step(*linearised_system(self, kH), sol.psi, sol.phi)
 
 
 def geometry(case: Case) -> tuple[np.ndarray, float, float]:
@@ -232,17 +240,10 @@ def stable_step(M: np.ndarray, C: np.ndarray, K: np.ndarray, psi: float = 0.5, p
     found by bisection. With damping this lies well below 2/ω_max (MODEL.md §6); tests check
     it against the spectral radius of the amplification matrix.
     """
-    a, b = psi - phi / 2, 0.5 + phi
-    Mh = 1.0 / np.sqrt(M)
-    Ks, Cs = Mh[:, None] * K * Mh, Mh[:, None] * C * Mh  # scaled: I - a dt² Ks - b dt Cs
-    eye = np.eye(len(M))
+    a, b, Ks, Cs = _stability_pencil(M, C, K, psi, phi)
 
     def definite(dt: float) -> bool:
-        try:
-            np.linalg.cholesky(eye - a * dt * dt * Ks - b * dt * Cs)
-            return True
-        except np.linalg.LinAlgError:
-            return False
+        return _definite(a, b, Ks, Cs, dt)
 
     # an upper bracket: the largest diagonal entry is a lower bound of the largest eigenvalue
     hi = 1.0 / math.sqrt(max(a * np.max(np.diag(Ks)), b * b * np.max(np.diag(Cs)) ** 2, 1e-300))
@@ -256,6 +257,28 @@ def stable_step(M: np.ndarray, C: np.ndarray, K: np.ndarray, psi: float = 0.5, p
         if hi - lo < 1e-5 * hi:  # 1e-5 of the limit: far finer than any safety factor
             break
     return lo
+
+
+def is_stable(M: np.ndarray, C: np.ndarray, K: np.ndarray, dt: float, psi: float = 0.5, phi: float = 0.5) -> bool:
+    """Whether dt is below the stable limit of :func:`stable_step` (one Cholesky factorisation)."""
+    return _definite(*_stability_pencil(M, C, K, psi, phi), dt)
+
+
+def _stability_pencil(M, C, K, psi: float, phi: float):
+    """a, b and the mass-scaled Ks, Cs of the matrix I - a dt² Ks - b dt Cs (see stable_step)."""
+    Mh = 1.0 / np.sqrt(M)
+    return psi - phi / 2, 0.5 + phi, Mh[:, None] * K * Mh, Mh[:, None] * C * Mh
+
+
+def _definite(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, dt: float) -> bool:
+    A = -(a * dt * dt) * Ks
+    A -= (b * dt) * Cs
+    A[np.diag_indices_from(A)] += 1.0
+    try:
+        np.linalg.cholesky(A)
+        return True
+    except np.linalg.LinAlgError:
+        return False
 
 
 def amplification_matrix(M, C, K, dt: float, psi: float = 0.5, phi: float = 0.5) -> np.ndarray:
@@ -353,33 +376,44 @@ def _assemble(case: Case) -> Model:
     z0_start = np.array([irr.z0_of_wheel(case.irregularities, np.zeros(1), j + 1, offsets[j])[0] for j in range(4)])
     X0 = static_state(car, supports, Y, omega2, Yw0, P0, G, z0_start)
     kH = hertz_stiffness(G, case.solver.hertz_load_factor * P0)
-    dt_stable = stable_step(*_linear_system(car, supports, Y, omega2, Yw0, kH), case.solver.psi, case.solver.phi)
-    dt = _time_step(case, dt_stable)
+    dt, dt_stable = _time_step(case, _linear_system(car, supports, Y, omega2, Yw0, kH))
     n_steps = math.ceil(run / v / dt - 1e-9)
     travel = v * np.arange(n_steps + 1) * dt
     z0 = np.stack([irr.z0_of_wheel(case.irregularities, travel, j + 1, offsets[j]) for j in range(4)])
     passages = tuple(p for p in irr.first_defect_passages(case.irregularities, offsets) if p.travel_m <= run)
     window_start, window_len = _windows(case.metrics, passages, v, dt)
-    return Model(
+    model = Model(
         case=case, car=car, supports=supports, K=K, Y=Y, omega2=omega2, x_w0=x_w0, v=v, G=G, P0=P0,
-        dt=dt, dt_stable=dt_stable, n_steps=n_steps, z0=z0, X0=X0, passages=passages,
+        dt=dt, n_steps=n_steps, z0=z0, X0=X0, passages=passages,
         window_start=window_start, window_len=window_len,
         monitor=_monitor_range(supports, x_w0, passages, run, case.metrics.monitor_half_width_m),
         probes_x=_probes(case, passages, x_w0, run, l),
     )  # fmt: skip
+    if dt_stable is not None:  # computed already: seed Model.dt_stable (a cached property)
+        model.__dict__["dt_stable"] = dt_stable
+    return model
 
 
-def _time_step(case: Case, dt_stable: float) -> float:
+def _time_step(case: Case, system) -> tuple[float, float | None]:
+    """The time step, and the stable limit if it had to be computed (else None).
+
+    One Cholesky factorisation shows that a step is stable (:func:`is_stable`); the bisection
+    of :func:`stable_step` runs only when the limit itself sets dt or a user dt is refused.
+    """
     sol = case.solver
     if sol.dt is None:
-        return min(sol.dt_safety * dt_stable, sol.dt_max)
-    if sol.dt > dt_stable:
+        if is_stable(*system, sol.dt_max / sol.dt_safety, sol.psi, sol.phi):
+            return sol.dt_max, None
+        dt_stable = stable_step(*system, sol.psi, sol.phi)
+        return min(sol.dt_safety * dt_stable, sol.dt_max), dt_stable
+    if not is_stable(*system, sol.dt, sol.psi, sol.phi):
+        dt_stable = stable_step(*system, sol.psi, sol.phi)
         raise ParameterError(
             "solver.dt",
             f"dt = {sol.dt:.4g} s is above the stable limit {dt_stable:.4g} s of this model "
             f"(Hertz spring linearised at {sol.hertz_load_factor:g} P0); use dt <= {dt_stable:.4g}",
         )
-    return sol.dt
+    return sol.dt, None
 
 
 def _windows(mo, passages, v: float, dt: float) -> tuple[np.ndarray, int]:

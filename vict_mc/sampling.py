@@ -11,6 +11,7 @@ count, worker count or run order.
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -103,7 +104,9 @@ class Distribution:
                 if arr.shape != (len(values),) or np.any(arr < 0) or not math.isclose(arr.sum(), 1.0, rel_tol=1e-9):
                     raise ParameterError(f"{key}.p", "expected one probability >= 0 per value, summing to 1")
 
+    @functools.cached_property
     def _frozen(self):
+        """The SciPy distribution (frozen once: freezing builds its docstring, ~0.7 ms)."""
         p = self.params
         if self.kind == "uniform":
             return stats.uniform(loc=p["low"], scale=p["high"] - p["low"])
@@ -131,14 +134,14 @@ class Distribution:
             prob = np.asarray(self.params.get("p") or [1.0 / len(values)] * len(values))
             idx = np.minimum(np.searchsorted(np.cumsum(prob), u, side="right"), len(values) - 1)
             return np.asarray(values, dtype=object)[idx]
-        out = self._frozen().ppf(u)
+        out = self._frozen.ppf(u)
         return out.astype(int) if self.kind == "integers" else out
 
     def lower(self, prob: float = 1e-9) -> float:
         """The value below which the distribution puts probability ``prob``."""
         if self.kind == "choice":
             return float(min(self.params["values"]))
-        return float(self._frozen().ppf(prob))
+        return float(self._frozen.ppf(prob))
 
 
 def design_unit(kind: str, n: int, d: int, seed: int) -> np.ndarray:

@@ -18,8 +18,10 @@ from __future__ import annotations
 import copy
 import dataclasses
 import difflib
+import functools
 import hashlib
 import itertools
+import json
 import tomllib
 from dataclasses import dataclass, fields
 from functools import cached_property
@@ -457,6 +459,13 @@ def _construct(cls, values: dict, file: Path, section: str):
         raise StudyError(file, section, str(exc)) from None
 
 
+@functools.lru_cache(maxsize=256)
+def _distribution(table_json: str, key: str) -> Distribution:
+    """Distribution.from_table, once per table: each instance re-reads its [track] table, and a
+    Distribution keeps its frozen SciPy distribution (costly to make)."""
+    return Distribution.from_table(json.loads(table_json), key)
+
+
 def _track_fields(table: dict, file: Path) -> tuple[dict, tf.TrackFields]:
     """Split [track] into the Track's nominal scalars and its per-sleeper fields."""
     nominal = {k: v for k, v in table.items() if k not in TRACK_EXTRA}
@@ -464,7 +473,8 @@ def _track_fields(table: dict, file: Path) -> tuple[dict, tf.TrackFields]:
     for key, value in table.items():
         if not (is_distribution(value) and value.get("per") == "sleeper"):
             continue
-        fld = tf.SleeperField(Distribution.from_table(value, f"track.{key}"), value.get("correlation_m"))
+        dist = _distribution(json.dumps(value, sort_keys=True), f"track.{key}")
+        fld = tf.SleeperField(dist, value.get("correlation_m"))
         if key in nominal:  # the nominal value is the field's median
             nominal[key] = float(fld.dist.ppf(np.array([0.5]))[0])
         if key == "spacing_m":
