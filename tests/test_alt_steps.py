@@ -1,4 +1,4 @@
-"""The benchmark's alternative implementations (benchmarks/alt_steps.py) against the Taichi engine.
+"""The benchmark's alternative implementations (vict_mc/bench_alt.py) against the Taichi engine.
 
 The small dipped-joint model (35 sleepers, 70 modes, 3 m margins, the C62A car at 80 km/h, a
 0.02 rad joint 1.5 m ahead of wheelset 1, about 3200 steps), and the same track with two voided
@@ -6,20 +6,14 @@ sleepers at the joint and a per-sleeper scatter of the pad stiffness, run as one
 wheel/rail forces at every step must agree with the engine's to 1e-9 of P0.
 """
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from vict_mc import bench_alt as alt
 from vict_mc.engine.batch import run_models
 from vict_mc.irregularity import DippedJoint
 from vict_mc.model import assemble, layout
 from vict_mc.params import Case, Solver, track_preset, vehicle_preset
-
-_spec = importlib.util.spec_from_file_location("alt_steps", Path(__file__).parents[1] / "benchmarks" / "alt_steps.py")
-alt = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(alt)
 
 TOL = 1e-9  # max |difference| / P0
 

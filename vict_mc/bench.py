@@ -41,18 +41,21 @@ def flops_per_step(N: int, K: int) -> int:
     return 4 * N * K + 10 * K + 24 * K + 8 * (10 + K + 3 * N) + 30 * N + 200
 
 
-def bytes_per_step(N: int, K: int) -> int:
-    """Bytes one instance-step reads from beyond L1: Y and Yᵀ (see the module doc)."""
-    return 8 * 2 * N * K
+def bytes_per_step(N: int, K: int, table_bytes: int = 8) -> int:
+    """Bytes one instance-step reads from beyond L1: Y and Yᵀ (see the module doc); 8 bytes an
+    entry with the float64 table, 4 with float32."""
+    return table_bytes * 2 * N * K
 
 
-def representative_model(rail_m: float = 66.0, steps: int = 2000, speed_kmh: float = 80.0) -> Model:
+def representative_model(
+    rail_m: float = 66.0, steps: int = 2000, speed_kmh: float = 80.0, mode_table: str = "float64"
+) -> Model:
     """Table 2 track, C62A car, a dipped joint, K = 2 x bays: about 500 DOF at 66 m."""
     veh = vehicle_preset("C62A", speed_kmh=speed_kmh)
     margin = min(5.0, (rail_m - veh.length - 1.0) / 2)
     run = rail_m - 2 * margin - veh.length
     joint = DippedJoint(0.02, position_m=min(1.0, run / 2))
-    solver = Solver(margin_m=margin, run_distance_m=run)
+    solver = Solver(margin_m=margin, run_distance_m=run, mode_table=mode_table)
     m = assemble(Case(veh, track_preset("zhai1997"), solver=solver, irregularities=(joint,)))
     steps = min(steps, m.n_steps)
     return dataclasses.replace(m, n_steps=steps, z0=m.z0[:, : steps + 1])
@@ -105,12 +108,13 @@ def reference_steps_per_s(model: Model, sim_time: float = 0.01) -> float:
 
 
 def measure(batch: int = 64, threads: int | None = None, steps: int = 2000, rail_m: float = 66.0,
-            with_reference: bool = True) -> dict:  # fmt: skip
+            with_reference: bool = True, mode_table: str = "float64", model: Model | None = None) -> dict:  # fmt: skip
     threads = runtime.init(threads)
-    model = representative_model(rail_m, steps)
+    model = model or representative_model(rail_m, steps, mode_table=mode_table)
     models = [model] * batch
     wall = time_kernel(models, threads)
     inst_steps = batch * model.n_steps / wall
+    nbytes = bytes_per_step(model.N, model.K, np.dtype(model.case.solver.mode_table).itemsize)
     out = {
         "instance_steps_per_s": inst_steps,
         "dof": model.ndof,
@@ -119,10 +123,11 @@ def measure(batch: int = 64, threads: int | None = None, steps: int = 2000, rail
         "batch": batch,
         "threads": threads,
         "steps": model.n_steps,
+        "mode_table": model.case.solver.mode_table,
         "flops_per_instance_step": flops_per_step(model.N, model.K),
-        "bytes_per_instance_step": bytes_per_step(model.N, model.K),
+        "bytes_per_instance_step": nbytes,
         "kernel_gflops": inst_steps * flops_per_step(model.N, model.K) / 1e9,
-        "kernel_gbytes": inst_steps * bytes_per_step(model.N, model.K) / 1e9,
+        "kernel_gbytes": inst_steps * nbytes / 1e9,
         "dgemm_gflops": dgemm_gflops(),
         "copy_gbytes": copy_gbytes(),
     }
@@ -136,12 +141,18 @@ def measure(batch: int = 64, threads: int | None = None, steps: int = 2000, rail
 
 
 def main(args) -> int:
-    res = measure(batch=args.batch, threads=args.threads, steps=args.steps)
+    model = representative_model(steps=args.steps, mode_table=args.mode_table)
+    res = measure(batch=args.batch, threads=args.threads, with_reference=not args.compare, model=model)
+    if args.compare:
+        from .bench_compare import compare, print_comparison
+
+        res = compare(res, model)
     if args.json:
         print(json.dumps(res))
         return 0
     print(f"model: {res['dof']} DOF ({res['sleepers']} sleepers, {res['modes']} modes), "
-          f"batch {res['batch']}, {res['threads']} threads, {res['steps']} steps")  # fmt: skip
+          f"batch {res['batch']}, {res['threads']} threads, {res['steps']} steps, "
+          f"{res['mode_table']} mode table")  # fmt: skip
     print(
         f"Taichi batch kernel : {res['instance_steps_per_s']:.3e} instance-steps/s, "
         f"{res['kernel_gflops']:.1f} GFLOP/s ({res['flops_per_instance_step']} flop/step)"
@@ -154,4 +165,6 @@ def main(args) -> int:
         ratio = res["instance_steps_per_s"] / res["reference_instance_steps_per_s"]
         print(f"SciPy reference     : {res['reference_instance_steps_per_s']:.3e} instance-steps/s "
               f"(batch kernel {ratio:.0f}x)")  # fmt: skip
+    if args.compare:
+        print_comparison(res)
     return 0

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from . import __version__
+from .params import MODE_TABLES
 
 
 def _positive_int(text: str) -> int:
@@ -63,6 +64,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--batch", type=_positive_int, default=64)
     b.add_argument("--threads", type=_positive_int)
     b.add_argument("--steps", type=_positive_int, default=2000)
+    b.add_argument("--mode-table", choices=MODE_TABLES, default="float64", help="solver.mode_table of the model")
+    b.add_argument("--compare", action="store_true",
+                   help="also NumPy, Numba (the bench extra) and the SciPy reference, side by side")  # fmt: skip
     return p
 
 

@@ -1,13 +1,13 @@
-"""Taichi batch kernel vs a plain NumPy batch, a plain Numba batch and the SciPy reference.
+"""``vict-mc bench --compare``: the Taichi batch side by side with NumPy, Numba and SciPy.
 
-Run: ``python benchmarks/compare.py [--json] [--batch 64] [--steps 300] [--threads 2]``
-(about 30 s on 2 cores; needs the ``bench`` extra, numba).
-
-All numbers come from this one run on this machine, on the representative model of
-:func:`vict_mc.bench.representative_model` (Table 2 track, C62A car, about 500 DOF), each
-implementation with a warm-up (compilation) and the best of 3 timed runs, on the same thread
-count: Taichi's ``cpu_max_num_threads``, Numba's ``set_num_threads`` and the BLAS threads of the
-NumPy batch (NumPy's element-wise operations run on one thread whatever the count).
+Run: ``vict-mc bench --compare [--json] [--batch 64] [--threads 2]`` (about a minute on 2 cores;
+needs the ``bench`` extra, numba). It adds to :func:`vict_mc.bench.measure` (the Taichi kernel
+and the machine's yardsticks) the other implementations, all measured in the same process on
+this machine, on the representative model of :func:`vict_mc.bench.representative_model` (Table
+2 track, C62A car, about 500 DOF), each with a warm-up (compilation) and the best of 3 timed runs,
+on the same thread count: Taichi's ``cpu_max_num_threads``, Numba's ``set_num_threads`` and the
+BLAS threads of the NumPy batch (NumPy's element-wise operations run on one thread whatever the
+count). The alternatives run ``compare_steps`` steps (their rate per step does not depend on it).
 
 The SciPy reference (:func:`vict_mc.bench.reference_steps_per_s`: one instance, adaptive DOP853
 at rtol 1e-9, in the engine's time steps) is serial; it runs with BLAS on one thread (threaded
@@ -16,31 +16,24 @@ given per core too. Its wall time includes the instance's setup (assembly and st
 about a second); ``reference_integration_instance_steps_per_s`` leaves it out (the setup timed
 alone on a run of one step).
 
-The Numba batch is the obvious implementation (alt_steps.py): Y q and Y q̇ every step, ``sin``
-at the wheels. ``numba_matched_instance_steps_per_s`` is the same code with the Taichi kernel's
-algorithm (the rail under the sleepers advanced by the scheme, the sine recurrence), which
-separates what the algorithm buys from what the compiler does.
+The Numba batch is the obvious implementation (:mod:`vict_mc.bench_alt`): Y q and Y q̇ every
+step, ``sin`` at the wheels. ``numba_matched_instance_steps_per_s`` is the same code with the
+Taichi kernel's algorithm (the rail under the sleepers advanced by the scheme, the sine
+recurrence), which separates what the algorithm buys from what the compiler does.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import platform
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from vict_mc import bench
-from vict_mc.engine import runtime
-from vict_mc.engine.batch import run_models
-
-sys.path.insert(0, str(Path(__file__).parent))
-import alt_steps
+from . import bench
+from . import bench_alt as alt_steps
+from .engine.batch import run_models
 
 
 def _truncated(model, steps: int):
@@ -56,31 +49,28 @@ def _best(fn, repeat: int = 3) -> float:
     return best
 
 
-def measure(batch: int = 64, steps: int = 300, threads: int = 2, ref_sim_s: float = 0.01) -> dict:
-    import numba
+def compare(base: dict, model, compare_steps: int = 300, ref_sim_s: float = 0.01) -> dict:
+    """The other implementations' rates and the ratios, added to ``base`` (from bench.measure,
+    whose ``instance_steps_per_s`` is the Taichi rate compared with) on the same ``model``."""
+    try:
+        import numba
+    except ImportError:
+        raise SystemExit("vict-mc bench --compare needs numba: pip install -e '.[bench]'") from None
 
-    threads = runtime.init(threads)
+    batch, threads = base["batch"], base["threads"]
     numba.set_num_threads(threads)
-    model = bench.representative_model(steps=steps)
+    model = _truncated(model, min(compare_steps, model.n_steps))
     models = [model] * batch
     short = [_truncated(model, 5)] * batch
     T = model.n_steps
-    out: dict = {
-        "dof": model.ndof,
-        "sleepers": model.N,
-        "modes": model.K,
-        "batch": batch,
-        "threads": threads,
-        "steps": T,
-        "dt": model.dt,
-        "machine": platform.processor() or platform.machine(),
-        "numpy_version": np.__version__,
-        "numba_version": numba.__version__,
-    }
-
-    # Taichi (time_kernel compiles on a batch of one first, untimed)
-    wall = bench.time_kernel(models, threads)
-    out["instance_steps_per_s"] = batch * T / wall
+    out: dict = dict(base)
+    out.update(
+        compare_steps=T,
+        dt=model.dt,
+        machine=platform.processor() or platform.machine(),
+        numpy_version=np.__version__,
+        numba_version=numba.__version__,
+    )
 
     # NumPy batch
     with threadpool_limits(threads):
@@ -131,22 +121,9 @@ def measure(batch: int = 64, steps: int = 300, threads: int = 2, ref_sim_s: floa
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--batch", type=int, default=64)
-    ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--ref-sim-s", type=float, default=0.01, help="simulated time of the reference runs [s]")
-    args = ap.parse_args()
-    res = measure(args.batch, args.steps, args.threads, args.ref_sim_s)
-    if args.json:
-        print(json.dumps(res))
-        return
-    print(
-        f"model: {res['dof']} DOF ({res['sleepers']} sleepers, {res['modes']} modes), batch {res['batch']}, "
-        f"{res['threads']} threads, {res['steps']} steps of {res['dt']:.3g} s; {res['machine']}"
-    )
+def print_comparison(res: dict) -> None:
+    """The side-by-side table of :func:`compare`'s result."""
+    print(f"alternatives: {res['compare_steps']} steps of {res['dt']:.3g} s; {res['machine']}")
     rows = [
         ("Taichi batch kernel", res["instance_steps_per_s"], 1.0),
         ("NumPy batch", res["numpy_instance_steps_per_s"], res["taichi_over_numpy"]),
@@ -169,7 +146,3 @@ def main() -> None:
         "max |P - P_Taichi| / P0: "
         + ", ".join(f"{k} {res[f'{k}_max_rel_diff_vs_taichi']:.2g}" for k in ("numpy", "numba", "numba_matched"))
     )
-
-
-if __name__ == "__main__":
-    main()
