@@ -99,3 +99,10 @@ def test_stable_step_is_where_the_spectral_radius_crosses_one():
     # damping pulls the limit well below the undamped 2/ω_max
     w_max = np.sqrt(np.max(np.linalg.eigvalsh(K / np.sqrt(np.outer(M, M)))))
     assert m.dt_stable < 0.9 * 2 / w_max
+
+
+@pytest.mark.parametrize("dt_max", [3.5e-5, 1e-4])  # dt_max sets dt; the stable limit sets dt
+def test_automatic_dt_is_the_smaller_of_safety_times_limit_and_dt_max(dt_max):
+    m = assemble(make_case(solver=Solver(margin_m=3.0, dt_max=dt_max)))
+    assert m.dt == pytest.approx(min(0.8 * m.dt_stable, dt_max), rel=1e-12)
+    assert (m.dt == dt_max) == (dt_max < 0.8 * m.dt_stable)
