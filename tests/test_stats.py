@@ -385,13 +385,7 @@ def test_sobol_bootstrap_matches_iid_spread():
     rng = np.random.default_rng(9)
 
     def design():
-        A, B = rng.uniform(size=(n, d)), rng.uniform(size=(n, d))
-        blocks = [A, B]
-        for i in range(d):
-            Ai = A.copy()
-            Ai[:, i] = B[:, i]
-            blocks.append(Ai)
-        return np.vstack(blocks)
+        return stats.saltelli_blocks(rng.uniform(size=(n, d)), rng.uniform(size=(n, d)))
 
     reps = np.array(
         [stats.sobol_from_outputs(ishigami(design()), d, n, n_resamples=0)["S1"].to_numpy() for _ in range(60)]

@@ -432,9 +432,14 @@ def saltelli_design(d: int, n: int, seed: int = 0) -> NDArray[np.float64]:
     """
     _check_pow2(n)
     AB = stats.qmc.Sobol(d=2 * d, scramble=True, bits=64, rng=np.random.default_rng(seed)).random(n)
-    A, B = AB[:, :d], AB[:, d:]
+    return saltelli_blocks(AB[:, :d], AB[:, d:])
+
+
+def saltelli_blocks(A: NDArray, B: NDArray) -> NDArray:
+    """The rows [A; B; AB_0; ...; AB_(d-1)] of a Saltelli design from its two base samples
+    (n, d): AB_i is A with column i taken from B (row layout as :func:`saltelli_design`)."""
     blocks = [A, B]
-    for i in range(d):
+    for i in range(A.shape[1]):
         Ai = A.copy()
         Ai[:, i] = B[:, i]
         blocks.append(Ai)
