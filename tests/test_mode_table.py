@@ -65,7 +65,7 @@ def test_unknown_mode_table_is_refused():
 
 
 def test_kernel_multiply_adds_are_fused():
-    """fma.bc really fuses: (1 + e)(1 - e) - 1 is -e² fused and 0 with a rounded product."""
+    """vecops.bc really fuses: (1 + e)(1 - e) - 1 is -e² fused and 0 with a rounded product."""
     cpuinfo = Path("/proc/cpuinfo")
     if not cpuinfo.exists() or "fma" not in cpuinfo.read_text().split():  # pragma: no cover
         pytest.skip("no x86 FMA here (or not Linux): llvm.fmuladd may be a multiply and an add")
@@ -76,14 +76,18 @@ def test_kernel_multiply_adds_are_fused():
 
     from vict_mc.engine import kernels
 
-    @ti.kernel
-    def fused(out: ti.types.ndarray(dtype=ti.f64, ndim=1)):
-        for _ in range(1):
-            e = 2.0**-30
-            acc, x, y = -1.0, 1.0 + e, 1.0 - e
-            kernels._bc.fma_acc(acc, x, y)
-            out[0] = acc
+    e = 2.0**-30
+    n = 16
+    a = np.full(n, -1.0)
+    y = np.zeros(4 * n)
+    y[:n] = 1.0 + e  # row 0; rows 1-3 are zero
 
-    out = np.zeros(1)
-    fused(out)
-    assert out[0] == -(2.0**-60)
+    @ti.kernel
+    def fused(aa: ti.u64, ya: ti.u64):
+        for _ in range(1):
+            x, rows, m, first = ti.cast(aa, ti.i64), ti.cast(ya, ti.i64), n, 0
+            s0, s1, s2, s3 = 1.0 - e, 0.0, 0.0, 0.0
+            kernels._bc.axpy4_f64(x, rows, m, first, s0, s1, s2, s3)
+
+    fused(a.ctypes.data, y.ctypes.data)
+    assert np.all(a == -(2.0**-60))

@@ -44,7 +44,7 @@ def memory_per_instance(model: Model, histories: bool) -> int:
         L.VP_LEN + L.st_offsets(N, K)["end"] + 4 * (T + 1) + len(model.probes_x) * K
         + R * C + 4 * model.window_len + L.MET_LEN
     )  # fmt: skip
-    return 8 * floats + 2 * N * K * _table_dtype(model).itemsize
+    return 8 * floats + N * K * _table_dtype(model).itemsize
 
 
 def _table_dtype(model: Model) -> np.dtype:
@@ -86,7 +86,7 @@ def _run_launch(models: list[Model], table_dtype: np.dtype) -> list[RawResult]:
     # through their start: the kernel's arithmetic per instance is the same in any batch
     sizes = [(L.padded(m.N), L.padded(m.K)) for m in models]
     st_len = np.array([L.st_offsets(Np, Kp)["end"] for Np, Kp in sizes])
-    y_len = np.array([2 * Np * Kp for Np, Kp in sizes])
+    y_len = np.array([Np * Kp for Np, Kp in sizes])
     st_off = np.concatenate([[0], np.cumsum(st_len)])
     y_off = np.concatenate([[0], np.cumsum(y_len)])
     if max(st_off[-1], y_off[-1]) >= 2**31:
@@ -101,10 +101,19 @@ def _run_launch(models: list[Model], table_dtype: np.dtype) -> list[RawResult]:
     met = np.zeros((B, L.MET_LEN))
     for b, m in enumerate(models):
         ip[b, L.IP_ST], ip[b, L.IP_Y] = st_off[b], y_off[b]
+        ip[b, L.IP_FENCE] = st_off[b + 1] - 1
         _pack(m, b, ip, vp, st[st_off[b] : st_off[b + 1]], Y[y_off[b] : y_off[b + 1]], z0, Yp, met, hist_on)
     hist = np.zeros((B, Rm, C))
     win = np.full((B, 4, Wm), np.nan)
-    run_batch(ip, vp, st, Y, z0, Yp, hist, win, met)
+    # the kernel's vecops.bc calls take st and Y by address: Taichi passes these contiguous
+    # NumPy arrays to the kernel as they are (no copy), so the addresses are the kernel's too
+    assert st.flags.c_contiguous and Y.flags.c_contiguous
+    run_batch(ip, vp, st, Y, z0, Yp, hist, win, met, st.ctypes.data, Y.ctypes.data)
+    done = st[ip[:, L.IP_FENCE]]
+    steps = np.array([m.n_steps for m in models])
+    failed = met[:, L.MET_FAILED_STEP]
+    if np.any((failed < 0) & (done != steps)):  # pragma: no cover - a kernel bug, not bad input
+        raise RuntimeError("the kernel stopped before the last step of an instance that did not fail")
     out = []
     for b, m in enumerate(models):
         R = m.n_steps // m.case.solver.output_every + 1
@@ -136,14 +145,13 @@ def _pack(m: Model, b, ip, vp, st, Y, z0, Yp, met, hist_on) -> None:
     ]  # fmt: skip
     vp[b, L.VP_XW0 : L.VP_XW0 + 4] = m.x_w0
     o = L.st_offsets(Np, Kp)
-    sp = st[o["sp"] : o["end"]].reshape(L.SP_LEN, Np)
+    sp = st[o["sp"] : o["fence"]].reshape(L.SP_LEN, Np)
     for f, name in enumerate(L.SP_FIELDS):
         sp[f, :N] = getattr(sup, name)
     sp[L.SP_INV_MS, :N] = 1.0 / sup.Ms
     sp[L.SP_INV_MB, :N] = 1.0 / sup.Mb
     st[o["om2"] : o["om2"] + K] = m.omega2
-    Y[: Np * Kp].reshape(Np, Kp)[:N, :K] = m.Y  # zero padding: the dot products run over Kp, Np
-    Y[Np * Kp :].reshape(Kp, Np)[:K, :N] = m.Y.T
+    Y.reshape(Kp, Np)[:K, :N] = m.Y.T  # zero padding: the products run over Kp, Np
     z0[b, :, : T + 1] = m.z0
     Yp[b, :P, :K] = m.rail_mode_shapes(m.probes_x)
     X0 = m.X0  # initial displacements (row 0 of each part; V and A start at zero)

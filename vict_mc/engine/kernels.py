@@ -3,7 +3,7 @@
 The outer loop over instances runs in parallel; each instance's time loop runs serially
 inside it, so its arrays stay in that core's cache and no result depends on the batch or the
 thread count. Each instance's state lives in a block of the flat array ``st`` and its mode
-shapes in a block of the flat ``Y`` (layouts in :mod:`vict_mc.engine.layout`).
+shapes (Yᵀ) in a block of the flat ``Y`` (layouts in :mod:`vict_mc.engine.layout`).
 
 Per step (Zhai's explicit scheme, MODEL.md §6): advance X, V of every DOF from A_(n-1) and
 A_(n-2); then evaluate the forces at the new state: Hertz contact at the wheels (mode shapes by
@@ -12,20 +12,22 @@ the accelerations A_n; then record.
 
 The rail's displacement, velocity and acceleration under the sleepers are advanced by the same
 scheme as the modal coordinates they derive from (Y q is linear in q, so
-Y q_{n+1} = Y q_n + dt Y q̇_n + ...): exact to rounding, and it leaves one N x K product per
-step (Y q̈) besides the modal force (Yᵀ F), instead of three.
+Y q_{n+1} = Y q_n + dt Y q̇_n + ...): exact to rounding. That leaves two N x K products per
+step, Yᵀ Frs (the modal force) and Y q̈ (the rail's acceleration), and both take one pass over
+Yᵀ: once q̈_k of a block of modes is known, their rows of Yᵀ, still in L1, add into Y q̈.
 
 Why the code looks the way it does (Taichi 1.7.4 on the CPU, see reports/performance.md):
 Taichi cannot rule out that a store into an ndarray changes another ndarray's pointer or shape,
-so after every store it reloads them; flat arrays indexed by offset + i make that one load. Only
-loops without stores vectorise, hence the read-only dot products over rows of Y and Yᵀ with the
-results kept in registers, run over N and K rounded up to 16 (zero padding: no scalar tail).
-The other loops store, stay scalar and are arranged for few stores and few read-backs.
-
-The products' multiply-adds go through ``fma.ll`` (a fused multiply-add, linked as LLVM bitcode):
-Taichi's JIT never fuses ``a * b + c`` by itself, and separate multiplies and adds halve the
-products' rate (reports/performance.md). The mode-shape table ``Y`` may be float32 or float64
-(``solver.mode_table``); it is widened to float64 on load, so all arithmetic is float64.
+so after every store it reloads them, and it vectorises no loop that stores; its JIT never
+fuses a multiply-add and prefers 256-bit vectors. The loops that carry the arithmetic (the two
+products, the advance of the rail, sleepers, ballast and modes) are therefore vecops.bc's:
+512-bit, fused, linked as LLVM bitcode (vict_mc/engine/vecops.py). Taichi passes them local
+variables only, so they get st and Y by address; and Taichi does not know that they write st,
+so after each call that does, the kernel stores at the fence (an index Taichi cannot analyse)
+before it reads st again (tests/test_vecops.py shows the stale read it prevents). The scalar
+loops left (supports, contact, recording) are arranged for few stores and read-backs. The
+mode-shape table may be float32 or float64 (``solver.mode_table``); it is widened to float64
+on load, so all arithmetic is float64.
 """
 
 from pathlib import Path
@@ -34,8 +36,8 @@ import taichi as ti
 
 from . import layout as L
 
-FMA_BITCODE = Path(__file__).with_name("fma.bc")  # built from fma.ll
-_bc = ti.lang.source_builder.SourceBuilder.from_file(str(FMA_BITCODE))
+BITCODE = Path(__file__).with_name("vecops.bc")  # built from vecops.ll
+_bc = ti.lang.source_builder.SourceBuilder.from_file(str(BITCODE))
 
 f64 = ti.f64
 nd1 = ti.types.ndarray(dtype=f64, ndim=1)
@@ -51,12 +53,14 @@ def run_batch(
     ip: ni2,  # (B, IP_LEN) integers per instance
     vp: nd2,  # (B, VP_LEN) scalars per instance
     st: nd1,  # state, forces, ω², supports of all instances (layout.st_offsets)
-    Y: ti.types.ndarray(ndim=1),  # per instance: Y (Np x Kp, row-major), then Yᵀ (Kp x Np); f32 or f64
+    Y: ti.types.ndarray(ndim=1),  # per instance: Yᵀ (Kp x Np, row-major); f32 or f64
     z0: nd3,  # (B, 4, T+1) irregularity under each wheel per step
     Yp: nd3,  # (B, P, Kp) mode shapes at the probes
     hist: nd3,  # (B, R, C) decimated histories
     win: nd3,  # (B, 4, W) full-rate force windows
     met: nd2,  # (B, MET_LEN) running metrics
+    st_addr: ti.u64,  # addresses of st and Y, for the vecops.bc calls (batch.py)
+    y_addr: ti.u64,
 ):
     for b in range(ip.shape[0]):
         N, K, nT = ip[b, L.IP_N], ip[b, L.IP_K], ip[b, L.IP_T]
@@ -77,9 +81,7 @@ def run_batch(
         for n in range(nT + 1):
             if alive == 1:
                 ca = 2 + n % 2  # row of A_n; A_(n-1) is in the other one (no copy A -> A_prev)
-                # Zhai's scheme; first step with ψ = φ = 0 (no A_{-1});
-                # the modes are advanced in the contact pass and the sleepers in the support
-                # pass (one pass less over each); at n = 0 with zero coefficients: X, V unchanged
+                # Zhai's scheme; first step with ψ = φ = 0 (no A_{-1}); at n = 0 no advance
                 ps, ph, h = psi, phi, dt
                 if n <= 1:
                     ps, ph = 0.0, 0.0
@@ -90,20 +92,18 @@ def run_batch(
                 if n > 0:
                     for d in range(NV):
                         _advance(st, ov + d, NV, ca, dt, cx1, cx2, cv1, cv2)
-                _contact(vp, z0, st, win, ip, met, b, n, ov, oq, K, Kp, ca, h, cx1, cx2, cv1, cv2)
-                # sleeper i + 1 is advanced before the support forces at i (they need its
-                # ballast); the new states are carried in registers, not read back
-                cur = _advance_sleeper(st, orl, osl, obl, 0, Np, ca, h, cx1, cx2, cv1, cv2)
+                    for o, m in ti.static(((oq, Kp), (orl, Np), (osl, Np), (obl, Np))):
+                        _advance_rows(st_addr, o, m, ca, h, cx1, cx2, cv1, cv2)
+                    st[ip[b, L.IP_FENCE]] = n  # the fence (see _advance_rows)
+                _contact(vp, z0, st, win, ip, met, b, n, ov, oq, K)
                 zl, vl = 0.0, 0.0  # ballast of sleeper i - 1; a missing neighbour is fixed
                 for i in range(N):
-                    nxt = ti.Vector.zero(f64, 6)
+                    zn, vn = 0.0, 0.0
                     if i + 1 < N:
-                        nxt = _advance_sleeper(st, orl, osl, obl, i + 1, Np, ca, h, cx1, cx2, cv1, cv2)
-                    _support(vp, st, b, i, Np, ca, cur, zl, vl, nxt[4], nxt[5], osl, obl, ofp, ofb, osp)
-                    zl, vl = cur[4], cur[5]
-                    cur = nxt
-                _modal_force(vp, Y, st, met, b, n, K, Np, Kp, ca, oq, ofp, oom, oy)
-                _rail_under_sleepers(Y, st, N, Np, Kp, ca, oq, orl, oy)
+                        zn, vn = st[obl + i + 1], st[obl + Np + i + 1]
+                    zl, vl = _support(vp, st, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb, osp)
+                _modal_pass(vp, Y, st, met, b, n, K, Np, Kp, ca, oq, ofp, oom, oy, orl, st_addr, y_addr)
+                st[ip[b, L.IP_FENCE]] = n  # the fence (see _modal_pass); and the last step done
                 _vehicle(vp, st, met, b, ca, ov)
                 _record(ip, Yp, st, hist, met, b, n, K, Np, Kp, ca, ov, oq, orl, osl, obl, ofp, ofb, osp)
                 if not (ti.abs(st[ov + 6]) < 1.0 and ti.abs(st[ov + 9]) < 1.0):
@@ -130,12 +130,16 @@ def _advance(st: T, o, stride, ca, dt, cx1, cx2, cv1, cv2):
 
 
 @ti.func
-def _advance_sleeper(st: T, orl, osl, obl, i, Np, ca, h, cx1, cx2, cv1, cv2):
-    """Rail under sleeper i, the sleeper and its ballast: their new [Zr, Vr, Zs, Vs, Zb, Vb]."""
-    r = _advance(st, orl + i, Np, ca, h, cx1, cx2, cv1, cv2)
-    s = _advance(st, osl + i, Np, ca, h, cx1, cx2, cv1, cv2)
-    g = _advance(st, obl + i, Np, ca, h, cx1, cx2, cv1, cv2)
-    return ti.Vector([r[0], r[1], s[0], s[1], g[0], g[1]])
+def _advance_rows(st_addr, o, m, ca, h, cx1, cx2, cv1, cv2):
+    """m DOF whose rows X, V, A_even, A_odd start at st[o], by `advance` of vecops.bc (a loop that
+    stores, vectorised there; Taichi would keep it scalar). The same arithmetic as `_advance`.
+
+    Taichi does not see this call write st: the caller stores at the fence (an index Taichi
+    cannot analyse) before it reads st again, so no later load is taken from an earlier one.
+    """
+    x = ti.cast(st_addr, ti.i64) + 8 * ti.cast(o, ti.i64)
+    m_, ca_, h_ = m, ca, h  # the call takes local variables
+    _bc.advance(x, m_, ca_, h_, cx1, cx2, cv1, cv2)
 
 
 @ti.func
@@ -148,7 +152,7 @@ def _wheel_sines(vp: T, b, n):
 
 
 @ti.func
-def _contact(vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov, oq, K, Kp, ca, h, cx1, cx2, cv1, cv2):
+def _contact(vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov, oq, K):
     """Hertz contact at the four wheels: P_j into met[MET_P + j].
 
     sin(kθ) by the recurrence s_(k+1) = 2 cos θ s_k - s_(k-1), the four wheels interleaved
@@ -160,7 +164,7 @@ def _contact(vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov, oq, K, Kp, ca
     p0, p1, p2, p3 = 0.0, 0.0, 0.0, 0.0  # amp sin(0 θ)
     z0w, z1w, z2w, z3w = 0.0, 0.0, 0.0, 0.0
     for k in range(K):
-        q = _advance(st, oq + k, Kp, ca, h, cx1, cx2, cv1, cv2)[0]
+        q = st[oq + k]
         z0w += s0 * q
         z1w += s1 * q
         z2w += s2 * q
@@ -198,18 +202,20 @@ def _hertz(vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, j, zrw, ov):
 
 
 @ti.func
-def _support(vp: T, st: T, b, i, Np, ca, x, zl, vl, zn, vn, osl, obl, ofp, ofb, osp):
+def _support(vp: T, st: T, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb, osp):
     """Pad, ballast, subgrade and shear forces at sleeper i; sleeper and ballast accelerations.
 
-    x: [Zr, Vr, Zs, Vs, Zb, Vb] at sleeper i; zl, vl and zn, vn: ballast of its neighbours.
+    zl, vl and zn, vn: ballast of its neighbours. Returns this sleeper's ballast Zb, Vb (the next
+    sleeper's left neighbour). All loads before the stores (Taichi reloads after a store).
     """
     Kw, Cw = vp[b, L.VP_KW], vp[b, L.VP_CW]
-    zs, vs, zb, vb = x[2], x[3], x[4], x[5]
+    zr, vr = st[orl + i], st[orl + Np + i]
+    zs, vs, zb, vb = st[osl + i], st[osl + Np + i], st[obl + i], st[obl + Np + i]
     p = osp + i  # support property f of sleeper i is st[p + f * Np]
     kp, cp, kb, cb = st[p + L.SP_KP * Np], st[p + L.SP_CP * Np], st[p + L.SP_KB * Np], st[p + L.SP_CB * Np]
     kf, cf, gap = st[p + L.SP_KF * Np], st[p + L.SP_CF * Np], st[p + L.SP_GAP * Np]
     ims, imb = st[p + L.SP_INV_MS * Np], st[p + L.SP_INV_MB * Np]
-    frs = kp * (x[0] - zs) + cp * (x[1] - vs)
+    frs = kp * (zr - zs) + cp * (vr - vs)
     # ballast: a voided (hanging) sleeper, gap > 0, touches the ballast only once it closes,
     # and the contact only pushes (no damper tension as the sleeper lifts off again)
     fsb = kb * (zs - zb - gap) + cb * (vs - vb)
@@ -221,45 +227,40 @@ def _support(vp: T, st: T, b, i, Np, ca, x, zl, vl, zn, vn, osl, obl, ofp, ofb, 
     st[obl + ca * Np + i] = (fsb - fbf - fw) * imb
     st[ofp + i] = frs
     st[ofb + i] = fsb
+    return zb, vb
 
 
 @ti.func
-def _fma4(a0: ti.template(), a1: ti.template(), a2: ti.template(), a3: ti.template(), Y: T, o0, o1, o2, o3, j, x):
-    """a_r += Y[o_r + j] x for the four rows r, as fused multiply-adds (the products' inner step).
+def _modal_pass(vp: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, oy, orl, st_addr, y_addr):
+    """One pass over Yᵀ, four modes (rows) at a time: the modal accelerations
+    q̈_k = -ω_k² q_k - Σ_i Frs_i Y_k(x_i) + Σ_j P_j Y_k(x_wj), and, while those rows are still in
+    L1, the rail's acceleration under the sleepers Σ_k Y_k(x_i) q̈_k (its row A_n).
 
-    The accumulators are the caller's variables (``ti.template``); the bitcode call takes its
-    operands as local variables.
-    """
-    y0, y1 = ti.cast(Y[o0 + j], f64), ti.cast(Y[o1 + j], f64)
-    y2, y3 = ti.cast(Y[o2 + j], f64), ti.cast(Y[o3 + j], f64)
-    _bc.fma_acc(a0, y0, x)
-    _bc.fma_acc(a1, y1, x)
-    _bc.fma_acc(a2, y2, x)
-    _bc.fma_acc(a3, y3, x)
-
-
-@ti.func
-def _modal_force(vp: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, oy):
-    """q̈_k = -ω_k² q_k - Σ_i Frs_i Y_k(x_i) + Σ_j P_j Y_k(x_wj), four modes at a time.
-
-    Read-only dot products over unit-stride rows of Yᵀ: each Frs_i loaded serves four modes.
-    (Accumulating into an array inside the sleeper loop does not vectorise: 5x slower.) The
-    wheels' mode shapes come from the sine recurrence again: storing them cost more.
+    The products are vecops.bc's (512-bit vectors; a loop that stores): `dot_axpy4` adds rows
+    k..k+3 times their q̈ into the rail's row and, in the same loop, takes the dot products of
+    rows k+4..k+7 with Frs for the next q̈. Taichi does not see these calls write st: the
+    caller's next statement is the fence. The wheels' mode shapes come from the sine recurrence.
     """
     P0, P1, P2, P3 = met[b, L.MET_P], met[b, L.MET_P + 1], met[b, L.MET_P + 2], met[b, L.MET_P + 3]
     s, c = _wheel_sines(vp, b, n)
     s0, s1, s2, s3 = s[0], s[1], s[2], s[3]
     c0, c1, c2, c3 = c[0], c[1], c[2], c[3]
     p0, p1, p2, p3 = 0.0, 0.0, 0.0, 0.0
+    f32 = ti.static(Y.get_type().element_type == ti.f32)
+    item = ti.static(4 if f32 else 8)  # bytes per table entry
+    row_bytes = item * ti.cast(Np, ti.i64)
+    rows = ti.cast(y_addr, ti.i64) + item * ti.cast(oy, ti.i64)  # rows k.. of Yᵀ (zero past K)
+    frs = ti.cast(st_addr, ti.i64) + 8 * ti.cast(ofp, ti.i64)
+    rail = ti.cast(st_addr, ti.i64) + 8 * ti.cast(orl + ca * Np, ti.i64)
+    n_row, first = Np, 1
+    a0, a1, a2, a3 = 0.0, 0.0, 0.0, 0.0  # rows k..k+3 of Yᵀ times Frs
+    if ti.static(f32):
+        _bc.dot4_f32(rows, frs, n_row, a0, a1, a2, a3)
+    else:
+        _bc.dot4_f64(rows, frs, n_row, a0, a1, a2, a3)
     k = 0
     while k < K:
-        # rows k..k+3 of Yᵀ (k + 3 < Kp: rows past K are zero padding)
-        o0 = oy + Np * Kp + k * Np
-        o1, o2, o3 = o0 + Np, o0 + 2 * Np, o0 + 3 * Np
-        a0, a1, a2, a3 = 0.0, 0.0, 0.0, 0.0
-        for i in range(Np):
-            f = st[ofp + i]
-            _fma4(a0, a1, a2, a3, Y, o0, o1, o2, o3, i, f)
+        qa = ti.Vector([0.0, 0.0, 0.0, 0.0])  # q̈ of modes k..k+3 (zero past K)
         for r in ti.static(range(4)):
             kr = k + r
             a = a0
@@ -271,34 +272,26 @@ def _modal_force(vp: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, 
                 a = a3
             if kr < K:
                 contact = P0 * s0 + P1 * s1 + P2 * s2 + P3 * s3
-                st[oq + ca * Kp + kr] = -st[oom + kr] * st[oq + kr] - a + contact
+                qa[r] = -st[oom + kr] * st[oq + kr] - a + contact
+                st[oq + ca * Kp + kr] = qa[r]
                 s0, p0 = c0 * s0 - p0, s0
                 s1, p1 = c1 * s1 - p1, s1
                 s2, p2 = c2 * s2 - p2, s2
                 s3, p3 = c3 * s3 - p3, s3
+        q0, q1, q2, q3 = qa[0], qa[1], qa[2], qa[3]
+        if k + 4 < K:
+            nxt = rows + 4 * row_bytes
+            if ti.static(f32):
+                _bc.dot_axpy4_f32(rail, rows, n_row, first, q0, q1, q2, q3, nxt, frs, a0, a1, a2, a3)
+            else:
+                _bc.dot_axpy4_f64(rail, rows, n_row, first, q0, q1, q2, q3, nxt, frs, a0, a1, a2, a3)
+            rows = nxt
+        elif ti.static(f32):
+            _bc.axpy4_f32(rail, rows, n_row, first, q0, q1, q2, q3)
+        else:
+            _bc.axpy4_f64(rail, rows, n_row, first, q0, q1, q2, q3)
+        first = 0
         k += 4
-
-
-@ti.func
-def _rail_under_sleepers(Y: T, st: T, N, Np, Kp, ca, oq, orl, oy):
-    """Rail acceleration under each sleeper, Y_i · q̈, four sleepers at a time."""
-    i = 0
-    while i < N:
-        o0 = oy + i * Kp  # rows i..i+3 of Y (i + 3 < Np: zero padding past N)
-        o1, o2, o3 = o0 + Kp, o0 + 2 * Kp, o0 + 3 * Kp
-        a0, a1, a2, a3 = 0.0, 0.0, 0.0, 0.0
-        for k in range(Kp):
-            acc = st[oq + ca * Kp + k]  # zero past K
-            _fma4(a0, a1, a2, a3, Y, o0, o1, o2, o3, k, acc)
-        o = orl + ca * Np + i
-        st[o] = a0
-        if i + 1 < N:
-            st[o + 1] = a1
-        if i + 2 < N:
-            st[o + 2] = a2
-        if i + 3 < N:
-            st[o + 3] = a3
-        i += 4
 
 
 @ti.func

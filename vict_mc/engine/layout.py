@@ -8,7 +8,7 @@ multiply. N and K are rounded up to a multiple of PAD (zero-padded): the vectori
 products then need no scalar tail.
 """
 
-PAD = 16  # the vectorised loops take 16 doubles a trip (4 x AVX2)
+PAD = 16  # vecops.bc's dot4 takes 16 doubles a trip (2 x 512 bits); zero padding, no tail
 
 
 def padded(n: int) -> int:
@@ -19,7 +19,8 @@ def padded(n: int) -> int:
 IP_N, IP_K, IP_T, IP_EVERY, IP_HIST, IP_MON0, IP_MON1, IP_NPROBE = range(8)
 IP_WIN = 8  # 4 values: first step of each wheel's full-rate force window (-1: none)
 IP_NP, IP_KP, IP_ST, IP_Y = 12, 13, 14, 15  # padded N and K; offsets into st and Y
-IP_PROBE = 16  # P values: nearest sleeper of each probe
+IP_FENCE = 16  # index into st of the instance's fence slot (kernels._modal_pass)
+IP_PROBE = 17  # P values: nearest sleeper of each probe
 IP_BASE = IP_PROBE
 
 # float parameters vp[b, :] (half-car masses, per-side suspension, SI)
@@ -37,14 +38,14 @@ SP_LEN = 9
 # State rows [X, V, A_even, A_odd]: A_n is in row 2 + n % 2, so A_(n-1) needs no copy.
 # Instance block of st, in order: vehicle 4 x N_VEH, modes 4 x Kp, rail under the sleepers
 # 4 x Np, sleepers 4 x Np, ballast 4 x Np, pad force Np, ballast force Np, ω² Kp, supports
-# SP_LEN x Np.
+# SP_LEN x Np, the fence slot (the last step done).
 ST_VEH = 10  # vehicle DOF (N_VEH)
 
 
 def st_offsets(Np: int, Kp: int) -> dict[str, int]:
     """Offsets of the parts of one instance's block of st, and its length ("end")."""
     parts = (("veh", 4 * ST_VEH), ("q", 4 * Kp), ("r", 4 * Np), ("s", 4 * Np), ("b", 4 * Np),
-             ("fp", Np), ("fb", Np), ("om2", Kp), ("sp", SP_LEN * Np))  # fmt: skip
+             ("fp", Np), ("fb", Np), ("om2", Kp), ("sp", SP_LEN * Np), ("fence", 1))  # fmt: skip
     out, o = {}, 0
     for name, size in parts:
         out[name] = o

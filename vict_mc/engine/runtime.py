@@ -7,7 +7,7 @@ See ``shared/TAICHI_NOTES.md`` (measured on Taichi 1.7.4, CPU):
 * ``make_cpu_multithreading_loop=False``: the default hands a batch of < 512 instances per
   thread to one thread.
 * the offline cache ignores some init flags, so its folder name hashes all of them (and the
-  kernels' linked bitcode, fma.bc).
+  kernels' linked bitcode, vecops.bc).
 * Taichi is not thread-safe: init, first launch and later launches stay on one thread.
 """
 
@@ -24,8 +24,8 @@ _STATE: dict = {}
 def _cache_dir(flags: dict) -> str:
     import taichi as ti
 
-    # the kernels link fma.bc: Taichi's cache would not notice a change in it
-    bitcode = hashlib.sha256(Path(__file__).with_name("fma.bc").read_bytes()).hexdigest()
+    # the kernels link vecops.bc: Taichi's cache would not notice a change in it
+    bitcode = hashlib.sha256(Path(__file__).with_name("vecops.bc").read_bytes()).hexdigest()
     key = repr((ti.__version__, sorted(flags.items()), bitcode))
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     root = Path(os.environ.get("VICT_MC_CACHE", Path.home() / ".cache" / "vict-mc"))

@@ -1,0 +1,147 @@
+"""The kernel's vector primitives (vict_mc/engine/vecops.bc) against NumPy, the shipped files
+against their generator, and the Taichi behaviour that makes the kernel's fence necessary."""
+
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from vict_mc.engine import layout as L
+from vict_mc.engine import vecops
+
+N = 3 * L.PAD  # row length: the primitives take multiples of layout.PAD
+
+
+@pytest.fixture(scope="module")
+def ti_bc():
+    from vict_mc.engine import runtime
+
+    runtime.init(None)
+    import taichi as ti
+
+    from vict_mc.engine import kernels
+
+    return ti, kernels._bc
+
+
+def test_shipped_source_is_generated():
+    assert vecops.LL.read_text() == vecops.source(), "run: python -m vict_mc.engine.vecops"
+
+
+def test_shipped_bitcode_is_assembled_from_the_source(tmp_path):
+    llvm_as = shutil.which("llvm-as")
+    if llvm_as is None:
+        pytest.skip("llvm-as not installed (users need none: the bitcode is shipped)")
+    version = subprocess.run([llvm_as, "--version"], capture_output=True, text=True).stdout
+    major = re.search(r"LLVM version (\d+)", version)
+    if major is None or int(major.group(1)) != vecops.LLVM_AS_MAJOR:
+        pytest.skip(f"llvm-as is not LLVM {vecops.LLVM_AS_MAJOR}, which assembled the shipped file")
+    out = tmp_path / "vecops.bc"
+    subprocess.run([llvm_as, str(vecops.LL), "-o", str(out)], check=True)
+    assert out.read_bytes() == vecops.BC.read_bytes(), "run: python -m vict_mc.engine.vecops"
+
+
+def test_pad_suits_the_primitives():
+    assert L.PAD % (2 * vecops.W) == 0
+
+
+def _addr(a: np.ndarray, i: int = 0) -> int:
+    assert a.flags.c_contiguous
+    return a.ctypes.data + i * a.itemsize
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_dot_axpy_dot_axpy(ti_bc, dtype):
+    """dot4, axpy4 (accumulating and first) and the fused dot_axpy4, on rows of a table."""
+    ti, bc = ti_bc
+    t = "f32" if dtype == np.float32 else "f64"
+    dot4, axpy4, dot_axpy4 = (getattr(bc, f"{name}_{t}") for name in ("dot4", "axpy4", "dot_axpy4"))
+    rng = np.random.default_rng(1)
+    Y = rng.standard_normal(8 * N).astype(dtype)  # rows 0-3 and 4-7
+    x = rng.standard_normal(N)
+    a = rng.standard_normal((3, N))
+    s = rng.standard_normal(4)
+    out = np.zeros(8)
+    item = Y.itemsize
+
+    @ti.kernel
+    def run(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, aa: ti.u64, n: ti.i32,
+            s0: ti.f64, s1: ti.f64, s2: ti.f64, s3: ti.f64):  # fmt: skip
+        for _ in range(1):
+            y, xp, m = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n
+            y4 = y + 4 * n * item
+            d0, d1, d2, d3 = 0.0, 0.0, 0.0, 0.0
+            dot4(y, xp, m, d0, d1, d2, d3)
+            a0, a1, a2 = ti.cast(aa, ti.i64), ti.cast(aa, ti.i64) + 8 * n, ti.cast(aa, ti.i64) + 16 * n
+            one, zero = 1, 0
+            q0, q1, q2, q3 = s0, s1, s2, s3
+            axpy4(a0, y, m, zero, q0, q1, q2, q3)
+            axpy4(a1, y, m, one, q0, q1, q2, q3)
+            e0, e1, e2, e3 = 0.0, 0.0, 0.0, 0.0
+            dot_axpy4(a2, y, m, zero, q0, q1, q2, q3, y4, xp, e0, e1, e2, e3)
+            out[0], out[1], out[2], out[3] = d0, d1, d2, d3
+            out[4], out[5], out[6], out[7] = e0, e1, e2, e3
+
+    a0 = a.copy()
+    run(out, _addr(Y), _addr(x), _addr(a), N, *s)
+    rows = Y.astype(np.float64).reshape(8, N)
+    np.testing.assert_allclose(out[:4], rows[:4] @ x, rtol=1e-13)
+    np.testing.assert_allclose(out[4:], rows[4:] @ x, rtol=1e-13)
+    np.testing.assert_allclose(a[0], a0[0] + s @ rows[:4], rtol=1e-13)
+    np.testing.assert_allclose(a[1], s @ rows[:4], rtol=1e-13)  # first: the row's old values are ignored
+    np.testing.assert_allclose(a[2], a0[2] + s @ rows[:4], rtol=1e-13)
+
+
+def test_advance_is_the_kernels_scalar_scheme(ti_bc):
+    """advance == kernels._advance bit for bit, on both rows of A_n (ca = 2, 3)."""
+    ti, bc = ti_bc
+    from vict_mc.engine import kernels
+
+    rng = np.random.default_rng(2)
+    coef = rng.random(5)
+
+    @ti.kernel
+    def run(sc: ti.types.ndarray(dtype=ti.f64, ndim=1), va: ti.u64, n: ti.i32, ca: ti.i32,
+            h: ti.f64, cx1: ti.f64, cx2: ti.f64, cv1: ti.f64, cv2: ti.f64):  # fmt: skip
+        for _ in range(1):
+            x, m, c, h_, a1, a2, b1, b2 = ti.cast(va, ti.i64), n, ca, h, cx1, cx2, cv1, cv2
+            bc.advance(x, m, c, h_, a1, a2, b1, b2)
+            for i in range(n):
+                kernels._advance(sc, i, n, ca, h, cx1, cx2, cv1, cv2)
+
+    for ca in (2, 3):
+        v = rng.standard_normal(4 * N)
+        sc = v.copy()
+        run(sc, _addr(v), N, ca, *coef)
+        assert np.array_equal(v, sc)
+        assert not np.array_equal(v, sc[::-1])  # it did something
+
+
+def test_taichi_needs_the_fence(ti_bc):
+    """Why the kernel stores at the fence after a call that writes st: Taichi 1.7.4 does not know
+    that a bitcode call writes memory and takes a load after the call from the same load before
+    it. A store at an index Taichi cannot analyse ends that. (If this starts failing on a newer
+    Taichi, the fence may no longer be needed; it stays harmless.)"""
+    ti, bc = ti_bc
+
+    @ti.kernel
+    def run(a: ti.types.ndarray(dtype=ti.f64, ndim=1), aa: ti.u64, ya: ti.u64, n: ti.i32, fence: ti.i32):
+        for _ in range(1):
+            before = a[1]
+            x, y, m, first = ti.cast(aa, ti.i64), ti.cast(ya, ti.i64), n, 0
+            s0, s1, s2, s3 = 1.0, 0.0, 0.0, 0.0
+            bc.axpy4_f64(x, y, m, first, s0, s1, s2, s3)  # a[i] += y[i]
+            stale = a[1]
+            a[fence] = 0.0
+            fresh = a[1]
+            a[N] = before
+            a[N + 1] = stale
+            a[N + 2] = fresh
+
+    a = np.zeros(N + 4)
+    y = np.ones(4 * N)
+    run(a, _addr(a), _addr(y), N, N + 3)
+    assert a[N] == 0.0 and a[N + 2] == 1.0  # after the fence: the call's result
+    assert a[N + 1] == 0.0  # without it: the value from before the call
