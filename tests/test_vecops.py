@@ -52,46 +52,91 @@ def _addr(a: np.ndarray, i: int = 0) -> int:
     return a.ctypes.data + i * a.itemsize
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_dot_axpy_dot_axpy(ti_bc, dtype):
-    """dot4, axpy4 (accumulating and first) and the fused dot_axpy4, on rows of a table."""
+def _products_kernel(ti, dot, axpy, rows):
+    """A kernel that runs dot, axpy (accumulating, then `first`) on 4 or 8 rows of a table (the
+    calls take one local variable per row, hence the two spelled-out cases)."""
+
+    @ti.kernel
+    def run4(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, aa: ti.u64, n: ti.i32,
+             s: ti.types.ndarray(dtype=ti.f64, ndim=1)):  # fmt: skip
+        for _ in range(1):
+            y, xp, m, one, zero = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n, 1, 0
+            a0, a1 = ti.cast(aa, ti.i64), ti.cast(aa, ti.i64) + 8 * n
+            d0, d1, d2, d3 = 0.0, 0.0, 0.0, 0.0
+            dot(y, xp, m, d0, d1, d2, d3)
+            s0, s1, s2, s3 = s[0], s[1], s[2], s[3]
+            axpy(a0, y, m, zero, s0, s1, s2, s3)
+            axpy(a1, y, m, one, s0, s1, s2, s3)
+            out[0], out[1], out[2], out[3] = d0, d1, d2, d3
+
+    @ti.kernel
+    def run8(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, aa: ti.u64, n: ti.i32,
+             s: ti.types.ndarray(dtype=ti.f64, ndim=1)):  # fmt: skip
+        for _ in range(1):
+            y, xp, m, one, zero = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n, 1, 0
+            a0, a1 = ti.cast(aa, ti.i64), ti.cast(aa, ti.i64) + 8 * n
+            d0, d1, d2, d3, d4, d5, d6, d7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            dot(y, xp, m, d0, d1, d2, d3, d4, d5, d6, d7)
+            s0, s1, s2, s3, s4, s5, s6, s7 = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]
+            axpy(a0, y, m, zero, s0, s1, s2, s3, s4, s5, s6, s7)
+            axpy(a1, y, m, one, s0, s1, s2, s3, s4, s5, s6, s7)
+            out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7] = d0, d1, d2, d3, d4, d5, d6, d7
+
+    return {4: run4, 8: run8}[rows]
+
+
+@pytest.mark.parametrize(("rows", "dtype"), [(4, np.float64), (8, np.float64), (8, np.float32)])
+def test_dot_and_axpy(ti_bc, rows, dtype):
+    """dot{R}, axpy{R} (accumulating and `first`) on rows of a table, against NumPy."""
     ti, bc = ti_bc
     t = "f32" if dtype == np.float32 else "f64"
-    dot4, axpy4, dot_axpy4 = (getattr(bc, f"{name}_{t}") for name in ("dot4", "axpy4", "dot_axpy4"))
+    run = _products_kernel(ti, getattr(bc, f"dot{rows}_{t}"), getattr(bc, f"axpy{rows}_{t}"), rows)
     rng = np.random.default_rng(1)
-    Y = rng.standard_normal(8 * N).astype(dtype)  # rows 0-3 and 4-7
-    x = rng.standard_normal(N)
-    a = rng.standard_normal((3, N))
-    s = rng.standard_normal(4)
-    out = np.zeros(8)
+    Y = rng.standard_normal(rows * N).astype(dtype)
+    x, a, s = rng.standard_normal(N), rng.standard_normal((2, N)), rng.standard_normal(rows)
+    out, a0 = np.zeros(rows), a.copy()
+    run(out, _addr(Y), _addr(x), _addr(a), N, s)
+    table = Y.astype(np.float64).reshape(rows, N)
+    np.testing.assert_allclose(out, table @ x, rtol=1e-13)
+    np.testing.assert_allclose(a[0], a0[0] + s @ table, rtol=1e-13)
+    np.testing.assert_allclose(a[1], s @ table, rtol=1e-13)  # first: the row's old values are ignored
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_dot_axpy_is_axpy_then_dot(ti_bc, dtype):
+    """dot_axpy8 == axpy8 of rows 0-7 and dot8 of rows 8-15, bit for bit (what _modal_pass uses)."""
+    ti, bc = ti_bc
+    t = "f32" if dtype == np.float32 else "f64"
+    fused, dot, axpy = (getattr(bc, f"{f}8_{t}") for f in ("dot_axpy", "dot", "axpy"))
+    rng = np.random.default_rng(3)
+    Y = rng.standard_normal(16 * N).astype(dtype)
+    x, s = rng.standard_normal(N), rng.standard_normal(8)
     item = Y.itemsize
 
     @ti.kernel
     def run(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, aa: ti.u64, n: ti.i32,
-            s0: ti.f64, s1: ti.f64, s2: ti.f64, s3: ti.f64):  # fmt: skip
+            s: ti.types.ndarray(dtype=ti.f64, ndim=1)):  # fmt: skip
         for _ in range(1):
-            y, xp, m = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n
-            y4 = y + 4 * n * item
-            d0, d1, d2, d3 = 0.0, 0.0, 0.0, 0.0
-            dot4(y, xp, m, d0, d1, d2, d3)
-            a0, a1, a2 = ti.cast(aa, ti.i64), ti.cast(aa, ti.i64) + 8 * n, ti.cast(aa, ti.i64) + 16 * n
-            one, zero = 1, 0
-            q0, q1, q2, q3 = s0, s1, s2, s3
-            axpy4(a0, y, m, zero, q0, q1, q2, q3)
-            axpy4(a1, y, m, one, q0, q1, q2, q3)
-            e0, e1, e2, e3 = 0.0, 0.0, 0.0, 0.0
-            dot_axpy4(a2, y, m, zero, q0, q1, q2, q3, y4, xp, e0, e1, e2, e3)
-            out[0], out[1], out[2], out[3] = d0, d1, d2, d3
-            out[4], out[5], out[6], out[7] = e0, e1, e2, e3
+            y, xp, m, zero = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n, 0
+            z = y + 8 * n * item
+            a0, a1 = ti.cast(aa, ti.i64), ti.cast(aa, ti.i64) + 8 * n
+            s0, s1, s2, s3, s4, s5, s6, s7 = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]
+            d0, d1, d2, d3, d4, d5, d6, d7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            fused(a0, y, m, zero, s0, s1, s2, s3, s4, s5, s6, s7, z, xp, d0, d1, d2, d3, d4, d5, d6, d7)
+            e0, e1, e2, e3, e4, e5, e6, e7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            axpy(a1, y, m, zero, s0, s1, s2, s3, s4, s5, s6, s7)
+            dot(z, xp, m, e0, e1, e2, e3, e4, e5, e6, e7)
+            out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7] = d0, d1, d2, d3, d4, d5, d6, d7
+            out[8], out[9], out[10], out[11], out[12], out[13], out[14], out[15] = e0, e1, e2, e3, e4, e5, e6, e7
 
-    a0 = a.copy()
-    run(out, _addr(Y), _addr(x), _addr(a), N, *s)
-    rows = Y.astype(np.float64).reshape(8, N)
-    np.testing.assert_allclose(out[:4], rows[:4] @ x, rtol=1e-13)
-    np.testing.assert_allclose(out[4:], rows[4:] @ x, rtol=1e-13)
-    np.testing.assert_allclose(a[0], a0[0] + s @ rows[:4], rtol=1e-13)
-    np.testing.assert_allclose(a[1], s @ rows[:4], rtol=1e-13)  # first: the row's old values are ignored
-    np.testing.assert_allclose(a[2], a0[2] + s @ rows[:4], rtol=1e-13)
+    a = np.tile(rng.standard_normal(N), 2)
+    out = np.zeros(16)
+    run(out, _addr(Y), _addr(x), _addr(a), N, s)
+    assert np.array_equal(a[:N], a[N:])
+    table = Y.astype(np.float64).reshape(16, N)
+    np.testing.assert_allclose(out[:8], table[8:] @ x, rtol=1e-13)
+    # dot8 sums with two accumulators a row, dot_axpy8 with one: equal to rounding, not bits
+    np.testing.assert_allclose(out[:8], out[8:], rtol=1e-14)
 
 
 def test_advance_is_the_kernels_scalar_scheme(ti_bc):
@@ -117,6 +162,28 @@ def test_advance_is_the_kernels_scalar_scheme(ti_bc):
         run(sc, _addr(v), N, ca, *coef)
         assert np.array_equal(v, sc)
         assert not np.array_equal(v, sc[::-1])  # it did something
+
+
+def test_sines_by_recurrence_match_numpy(ti_bc):
+    """sines: amp sin((k + 1) θ) for 256 modes, to < 1e-12 amp, over the rail's whole length
+    (θ near 0, near multiples of π/8 where the 8-apart recurrence is least stable, near π)."""
+    ti, bc = ti_bc
+    n = 16 * L.PAD
+    amp = 0.37
+
+    @ti.kernel
+    def run(oa: ti.u64, n: ti.i32, th: ti.f64):
+        for _ in range(1):
+            o, m = ti.cast(oa, ti.i64), n
+            s, c, c8 = amp * ti.sin(th), 2.0 * ti.cos(th), 2.0 * ti.cos(8.0 * th)
+            bc.sines(o, m, s, c, c8)
+
+    thetas = [1e-6, 0.013, np.pi / 8 - 1e-9, np.pi / 8, np.pi / 4 + 1e-7, 1.0, np.pi / 2, np.pi - 1e-5]
+    for th in thetas:
+        out = np.zeros(n)
+        run(_addr(out), n, th)
+        exact = amp * np.sin(np.arange(1, n + 1) * th)
+        assert np.max(np.abs(out - exact)) < 1e-12 * amp, th
 
 
 def test_taichi_needs_the_fence(ti_bc):

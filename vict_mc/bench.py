@@ -8,17 +8,18 @@ measured in the same process, and the SciPy reference's throughput on one instan
 Flop count (per instance and step; N sleepers, K modes), counted from the kernel's loops:
 the modal force from the pad forces, Yᵀ F, 2NK; the rail acceleration under the sleepers,
 Y q̈, 2NK (rail displacement and velocity there are advanced by the scheme itself, O(N));
-per mode, the modal stiffness and the four contact forces 10K; per wheel and mode, the sine
-recurrence and the contact dot product in the contact pass, and the recurrence again in the
-modal force (recomputed rather than stored), 4 x 6K; the scheme's update 8 per DOF (10 + K + 3N
-including the rail under the sleepers); support forces 30N; vehicle and bookkeeping 200.
-The 4NK coupling dominates. Not counted: the products with the zero padding (the dot products
-run over N and K rounded up to 16, about 8 % more multiply-adds on the representative model).
+per mode, q̈ from the modal stiffness, force and contact force, 3K; per wheel and mode, the
+mode shape by the sine recurrence, the rail displacement at the wheel (a dot product) and the
+modal contact force (an axpy), 4 x 6K; the scheme's update 8 per DOF (10 + K + 3N including
+the rail under the sleepers); support forces 30N; vehicle and bookkeeping 200. The 4NK
+coupling dominates. Not counted: the products with the zero padding (the products run over N
+and K rounded up to 16, about 8 % more multiply-adds on the representative model).
 
-Byte count (:func:`bytes_per_step`): each step streams Y and Yᵀ (8 bytes x 2NK) through the
-core; everything else is O(N + K) and stays in L1. Y and Yᵀ of one instance (about 0.5 MB)
-fit the 2 MB L2, so the stream comes from L2, not DRAM: the large-copy bandwidth bounds it
-only when L2 does not hold them.
+Byte count (:func:`bytes_per_step`): each step streams Yᵀ (8 bytes x NK, 4 with the float32
+table) through the core once: both products use each block of its rows while it is in L1.
+Everything else is O(N + K) and stays in L1. Yᵀ of one instance (about 0.25 MB) fits the 2 MB
+L2, so the stream comes from L2, not DRAM: the large-copy bandwidth bounds it only when L2
+does not hold it.
 """
 
 from __future__ import annotations
@@ -38,13 +39,13 @@ from .params import Case, Solver, track_preset, vehicle_preset
 
 def flops_per_step(N: int, K: int) -> int:
     """Floating-point operations of one instance-step of the kernel (see the module doc)."""
-    return 4 * N * K + 10 * K + 24 * K + 8 * (10 + K + 3 * N) + 30 * N + 200
+    return 4 * N * K + 3 * K + 24 * K + 8 * (10 + K + 3 * N) + 30 * N + 200
 
 
 def bytes_per_step(N: int, K: int, table_bytes: int = 8) -> int:
-    """Bytes one instance-step reads from beyond L1: Y and Yᵀ (see the module doc); 8 bytes an
+    """Bytes one instance-step reads from beyond L1: Yᵀ once (see the module doc); 8 bytes an
     entry with the float64 table, 4 with float32."""
-    return table_bytes * 2 * N * K
+    return table_bytes * N * K
 
 
 def representative_model(

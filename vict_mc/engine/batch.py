@@ -145,7 +145,7 @@ def _pack(m: Model, b, ip, vp, st, Y, z0, Yp, met, hist_on) -> None:
     ]  # fmt: skip
     vp[b, L.VP_XW0 : L.VP_XW0 + 4] = m.x_w0
     o = L.st_offsets(Np, Kp)
-    sp = st[o["sp"] : o["fence"]].reshape(L.SP_LEN, Np)
+    sp = st[o["sp"] : o["yw"]].reshape(L.SP_LEN, Np)
     for f, name in enumerate(L.SP_FIELDS):
         sp[f, :N] = getattr(sup, name)
     sp[L.SP_INV_MS, :N] = 1.0 / sup.Ms

@@ -39,6 +39,17 @@ from . import layout as L
 BITCODE = Path(__file__).with_name("vecops.bc")  # built from vecops.ll
 _bc = ti.lang.source_builder.SourceBuilder.from_file(str(BITCODE))
 
+
+
+class _TableProducts:
+    """vecops' products over the rows of Yᵀ for one table dtype ("f64" or "f32")."""
+
+    def __init__(self, t: str):
+        self.dot8, self.dot_axpy8, self.axpy8 = (getattr(_bc, f"{f}8_{t}") for f in ("dot", "dot_axpy", "axpy"))
+
+
+_TABLE = {False: _TableProducts("f64"), True: _TableProducts("f32")}  # by "the table is float32"
+
 f64 = ti.f64
 nd1 = ti.types.ndarray(dtype=f64, ndim=1)
 nd2 = ti.types.ndarray(dtype=f64, ndim=2)
@@ -76,6 +87,8 @@ def run_batch(
         ofb = ofp + Np
         oom = ofb + Np
         osp = oom + Kp
+        oyw = osp + L.SP_LEN * Np
+        og = oyw + 4 * Kp
         oy = ip[b, L.IP_Y]
         alive = 1
         for n in range(nT + 1):
@@ -95,14 +108,14 @@ def run_batch(
                     for o, m in ti.static(((oq, Kp), (orl, Np), (osl, Np), (obl, Np))):
                         _advance_rows(st_addr, o, m, ca, h, cx1, cx2, cv1, cv2)
                     st[ip[b, L.IP_FENCE]] = n  # the fence (see _advance_rows)
-                _contact(vp, z0, st, win, ip, met, b, n, ov, oq, K)
+                _contact(vp, z0, st, win, ip, met, b, n, ov, oq, Kp, oyw, st_addr)
                 zl, vl = 0.0, 0.0  # ballast of sleeper i - 1; a missing neighbour is fixed
                 for i in range(N):
                     zn, vn = 0.0, 0.0
                     if i + 1 < N:
                         zn, vn = st[obl + i + 1], st[obl + Np + i + 1]
                     zl, vl = _support(vp, st, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb, osp)
-                _modal_pass(vp, Y, st, met, b, n, K, Np, Kp, ca, oq, ofp, oom, oy, orl, st_addr, y_addr)
+                _modal_pass(ip, Y, st, met, b, n, K, Np, Kp, ca, oq, ofp, oom, oy, orl, oyw, og, st_addr, y_addr)
                 st[ip[b, L.IP_FENCE]] = n  # the fence (see _modal_pass); and the last step done
                 _vehicle(vp, st, met, b, ca, ov)
                 _record(ip, Yp, st, hist, met, b, n, K, Np, Kp, ca, ov, oq, orl, osl, obl, ofp, ofb, osp)
@@ -144,35 +157,31 @@ def _advance_rows(st_addr, o, m, ca, h, cx1, cx2, cv1, cv2):
 
 @ti.func
 def _wheel_sines(vp: T, b, n):
-    """amp sin(θ_j) and 2 cos(θ_j), θ_j = π x_wj / L, for the sine recurrence at the 4 wheels."""
+    """amp sin θ_j, 2 cos θ_j and 2 cos 8θ_j, θ_j = π x_wj / L, for vecops' sines at the 4 wheels."""
     t = n * vp[b, L.VP_DT]
     amp, pil, v = vp[b, L.VP_AMP], vp[b, L.VP_PI_L], vp[b, L.VP_V]
     th = ti.Vector([pil * (vp[b, L.VP_XW0 + j] + v * t) for j in range(4)])
-    return amp * ti.sin(th), 2.0 * ti.cos(th)
+    return amp * ti.sin(th), 2.0 * ti.cos(th), 2.0 * ti.cos(8.0 * th)
 
 
 @ti.func
-def _contact(vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov, oq, K):
+def _contact(vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov, oq, Kp, oyw, st_addr):
     """Hertz contact at the four wheels: P_j into met[MET_P + j].
 
-    sin(kθ) by the recurrence s_(k+1) = 2 cos θ s_k - s_(k-1), the four wheels interleaved
-    so their dependency chains overlap.
+    The modes' shapes at the wheels, rows Yw_j of st at oyw (used again by _modal_pass), by the
+    sine recurrence (vecops' sines); the rail's displacement there, Yw_j · q, by dot4. Only
+    vecops' calls read those rows, so no fence is needed before them.
     """
-    s, c = _wheel_sines(vp, b, n)
-    s0, s1, s2, s3 = s[0], s[1], s[2], s[3]
-    c0, c1, c2, c3 = c[0], c[1], c[2], c[3]
-    p0, p1, p2, p3 = 0.0, 0.0, 0.0, 0.0  # amp sin(0 θ)
+    s, c, c8 = _wheel_sines(vp, b, n)
+    m = Kp
+    for j in ti.static(range(4)):
+        row = ti.cast(st_addr, ti.i64) + 8 * ti.cast(oyw + j * Kp, ti.i64)
+        sj, cj, c8j = s[j], c[j], c8[j]
+        _bc.sines(row, m, sj, cj, c8j)
+    yw = ti.cast(st_addr, ti.i64) + 8 * ti.cast(oyw, ti.i64)
+    q = ti.cast(st_addr, ti.i64) + 8 * ti.cast(oq, ti.i64)
     z0w, z1w, z2w, z3w = 0.0, 0.0, 0.0, 0.0
-    for k in range(K):
-        q = st[oq + k]
-        z0w += s0 * q
-        z1w += s1 * q
-        z2w += s2 * q
-        z3w += s3 * q
-        s0, p0 = c0 * s0 - p0, s0
-        s1, p1 = c1 * s1 - p1, s1
-        s2, p2 = c2 * s2 - p2, s2
-        s3, p3 = c3 * s3 - p3, s3
+    _bc.dot4_f64(yw, q, m, z0w, z1w, z2w, z3w)
     for j in ti.static(range(4)):
         zrw = z0w
         if ti.static(j == 1):
@@ -231,21 +240,23 @@ def _support(vp: T, st: T, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb
 
 
 @ti.func
-def _modal_pass(vp: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, oy, orl, st_addr, y_addr):
-    """One pass over Yᵀ, four modes (rows) at a time: the modal accelerations
+def _modal_pass(ip: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, oy, orl, oyw, og, st_addr, y_addr):
+    """One pass over Yᵀ, eight modes (rows) at a time: the modal accelerations
     q̈_k = -ω_k² q_k - Σ_i Frs_i Y_k(x_i) + Σ_j P_j Y_k(x_wj), and, while those rows are still in
     L1, the rail's acceleration under the sleepers Σ_k Y_k(x_i) q̈_k (its row A_n).
 
-    The products are vecops.bc's (512-bit vectors; a loop that stores): `dot_axpy4` adds rows
-    k..k+3 times their q̈ into the rail's row and, in the same loop, takes the dot products of
-    rows k+4..k+7 with Frs for the next q̈. Taichi does not see these calls write st: the
-    caller's next statement is the fence. The wheels' mode shapes come from the sine recurrence.
+    The products are vecops.bc's (512-bit vectors; a loop that stores): `dot_axpy8` adds rows
+    k..k+7 times their q̈ into the rail's row and, in the same loop, takes the dot products of
+    rows k+8..k+15 with Frs for the next q̈. The modal contact force Σ_j P_j Yw_j is one axpy4 of
+    the wheels' rows. Taichi does not see these calls write st: each is followed by the fence
+    before Taichi reads st (the one after the pass is the caller's).
     """
+    wheels = ti.cast(st_addr, ti.i64) + 8 * ti.cast(oyw, ti.i64)
+    g = ti.cast(st_addr, ti.i64) + 8 * ti.cast(og, ti.i64)
+    m, one = Kp, 1
     P0, P1, P2, P3 = met[b, L.MET_P], met[b, L.MET_P + 1], met[b, L.MET_P + 2], met[b, L.MET_P + 3]
-    s, c = _wheel_sines(vp, b, n)
-    s0, s1, s2, s3 = s[0], s[1], s[2], s[3]
-    c0, c1, c2, c3 = c[0], c[1], c[2], c[3]
-    p0, p1, p2, p3 = 0.0, 0.0, 0.0, 0.0
+    _bc.axpy4_f64(g, wheels, m, one, P0, P1, P2, P3)
+    st[ip[b, L.IP_FENCE]] = n  # the fence
     f32 = ti.static(Y.get_type().element_type == ti.f32)
     item = ti.static(4 if f32 else 8)  # bytes per table entry
     row_bytes = item * ti.cast(Np, ti.i64)
@@ -253,45 +264,30 @@ def _modal_pass(vp: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, o
     frs = ti.cast(st_addr, ti.i64) + 8 * ti.cast(ofp, ti.i64)
     rail = ti.cast(st_addr, ti.i64) + 8 * ti.cast(orl + ca * Np, ti.i64)
     n_row, first = Np, 1
-    a0, a1, a2, a3 = 0.0, 0.0, 0.0, 0.0  # rows k..k+3 of Yᵀ times Frs
-    if ti.static(f32):
-        _bc.dot4_f32(rows, frs, n_row, a0, a1, a2, a3)
-    else:
-        _bc.dot4_f64(rows, frs, n_row, a0, a1, a2, a3)
+    # rows k..k+7 of Yᵀ times Frs (the call takes local variables, hence eight names)
+    a0, a1, a2, a3, a4, a5, a6, a7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    _TABLE[f32].dot8(rows, frs, n_row, a0, a1, a2, a3, a4, a5, a6, a7)
     k = 0
     while k < K:
-        qa = ti.Vector([0.0, 0.0, 0.0, 0.0])  # q̈ of modes k..k+3 (zero past K)
-        for r in ti.static(range(4)):
+        qa = ti.Vector([a0, a1, a2, a3, a4, a5, a6, a7])  # -> q̈ of modes k..k+7 (zero past K)
+        for r in ti.static(range(8)):
             kr = k + r
-            a = a0
-            if ti.static(r == 1):
-                a = a1
-            elif ti.static(r == 2):
-                a = a2
-            elif ti.static(r == 3):
-                a = a3
             if kr < K:
-                contact = P0 * s0 + P1 * s1 + P2 * s2 + P3 * s3
-                qa[r] = -st[oom + kr] * st[oq + kr] - a + contact
+                qa[r] = -st[oom + kr] * st[oq + kr] - qa[r] + st[og + kr]
                 st[oq + ca * Kp + kr] = qa[r]
-                s0, p0 = c0 * s0 - p0, s0
-                s1, p1 = c1 * s1 - p1, s1
-                s2, p2 = c2 * s2 - p2, s2
-                s3, p3 = c3 * s3 - p3, s3
-        q0, q1, q2, q3 = qa[0], qa[1], qa[2], qa[3]
-        if k + 4 < K:
-            nxt = rows + 4 * row_bytes
-            if ti.static(f32):
-                _bc.dot_axpy4_f32(rail, rows, n_row, first, q0, q1, q2, q3, nxt, frs, a0, a1, a2, a3)
             else:
-                _bc.dot_axpy4_f64(rail, rows, n_row, first, q0, q1, q2, q3, nxt, frs, a0, a1, a2, a3)
+                qa[r] = 0.0
+        q0, q1, q2, q3, q4, q5, q6, q7 = qa[0], qa[1], qa[2], qa[3], qa[4], qa[5], qa[6], qa[7]
+        if k + 8 < K:
+            nxt = rows + 8 * row_bytes
+            _TABLE[f32].dot_axpy8(
+                rail, rows, n_row, first, q0, q1, q2, q3, q4, q5, q6, q7, nxt, frs, a0, a1, a2, a3, a4, a5, a6, a7
+            )
             rows = nxt
-        elif ti.static(f32):
-            _bc.axpy4_f32(rail, rows, n_row, first, q0, q1, q2, q3)
         else:
-            _bc.axpy4_f64(rail, rows, n_row, first, q0, q1, q2, q3)
+            _TABLE[f32].axpy8(rail, rows, n_row, first, q0, q1, q2, q3, q4, q5, q6, q7)
         first = 0
-        k += 4
+        k += 8
 
 
 @ti.func
@@ -328,22 +324,31 @@ def _vehicle(vp: T, st: T, met: T, b, ca, ov):
 
 @ti.func
 def _record(ip: T, Yp: T, st: T, hist: T, met: T, b, n, K, Np, Kp, ca, ov, oq, orl, osl, obl, ofp, ofb, osp):
-    """Running maxima over the monitored sleepers, and the decimated histories."""
+    """Running maxima over the monitored sleepers, and the decimated histories.
+
+    The maxima are kept in registers over the loop and stored once (a store into met inside the
+    loop would reload every pointer at every sleeper).
+    """
     A = ov + ca * NV  # the vehicle's accelerations
     if n > 0:
-        for j in range(4):
-            met[b, L.MET_AW] = ti.max(met[b, L.MET_AW], ti.abs(st[A + 6 + j]))
-        met[b, L.MET_AC] = ti.max(met[b, L.MET_AC], ti.abs(st[A]))
+        aw = met[b, L.MET_AW]
+        for j in ti.static(range(4)):
+            aw = ti.max(aw, ti.abs(st[A + 6 + j]))
+        ac = ti.max(met[b, L.MET_AC], ti.abs(st[A]))
+        ar, dr, as_, ab = met[b, L.MET_AR], met[b, L.MET_DR], met[b, L.MET_AS], met[b, L.MET_AB]
+        fp, fb, fs = met[b, L.MET_FP], met[b, L.MET_FB], met[b, L.MET_FS]
         for i in range(ip[b, L.IP_MON0], ip[b, L.IP_MON1]):
-            met[b, L.MET_AR] = ti.max(met[b, L.MET_AR], ti.abs(st[orl + ca * Np + i]))
-            met[b, L.MET_DR] = ti.max(met[b, L.MET_DR], st[orl + i])
-            met[b, L.MET_AS] = ti.max(met[b, L.MET_AS], ti.abs(st[osl + ca * Np + i]))
-            met[b, L.MET_AB] = ti.max(met[b, L.MET_AB], ti.abs(st[obl + ca * Np + i]))
-            met[b, L.MET_FP] = ti.max(met[b, L.MET_FP], st[ofp + i])
-            met[b, L.MET_FB] = ti.max(met[b, L.MET_FB], st[ofb + i])
+            ar = ti.max(ar, ti.abs(st[orl + ca * Np + i]))
+            dr = ti.max(dr, st[orl + i])
+            as_ = ti.max(as_, ti.abs(st[osl + ca * Np + i]))
+            ab = ti.max(ab, ti.abs(st[obl + ca * Np + i]))
+            fp = ti.max(fp, st[ofp + i])
+            fb = ti.max(fb, st[ofb + i])
             p = osp + i
-            fs = st[p + L.SP_KF * Np] * st[obl + i] + st[p + L.SP_CF * Np] * st[obl + Np + i]
-            met[b, L.MET_FS] = ti.max(met[b, L.MET_FS], fs)
+            fs = ti.max(fs, st[p + L.SP_KF * Np] * st[obl + i] + st[p + L.SP_CF * Np] * st[obl + Np + i])
+        met[b, L.MET_AW], met[b, L.MET_AC] = aw, ac
+        met[b, L.MET_AR], met[b, L.MET_DR], met[b, L.MET_AS], met[b, L.MET_AB] = ar, dr, as_, ab
+        met[b, L.MET_FP], met[b, L.MET_FB], met[b, L.MET_FS] = fp, fb, fs
     every = ip[b, L.IP_EVERY]
     if n % every == 0:
         r = n // every

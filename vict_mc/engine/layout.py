@@ -38,14 +38,16 @@ SP_LEN = 9
 # State rows [X, V, A_even, A_odd]: A_n is in row 2 + n % 2, so A_(n-1) needs no copy.
 # Instance block of st, in order: vehicle 4 x N_VEH, modes 4 x Kp, rail under the sleepers
 # 4 x Np, sleepers 4 x Np, ballast 4 x Np, pad force Np, ballast force Np, ω² Kp, supports
-# SP_LEN x Np, the fence slot (the last step done).
+# SP_LEN x Np, the modes' shapes at the four wheels 4 x Kp, their modal contact force Kp, the
+# fence slot (the last step done).
 ST_VEH = 10  # vehicle DOF (N_VEH)
 
 
 def st_offsets(Np: int, Kp: int) -> dict[str, int]:
     """Offsets of the parts of one instance's block of st, and its length ("end")."""
     parts = (("veh", 4 * ST_VEH), ("q", 4 * Kp), ("r", 4 * Np), ("s", 4 * Np), ("b", 4 * Np),
-             ("fp", Np), ("fb", Np), ("om2", Kp), ("sp", SP_LEN * Np), ("fence", 1))  # fmt: skip
+             ("fp", Np), ("fb", Np), ("om2", Kp), ("sp", SP_LEN * Np), ("yw", 4 * Kp), ("g", Kp),
+             ("fence", 1))  # fmt: skip
     out, o = {}, 0
     for name, size in parts:
         out[name] = o

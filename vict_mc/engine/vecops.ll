@@ -148,9 +148,147 @@ exit:
   ret void
 }
 
-; axpy4_f64 of rows y with scalars s into a, and dot4_f64 of rows z against x into out, in one
+; out_r = sum_i y[r n + i] x[i], 0 <= r < 8: rows of a f64 table against a float64 row
+define void @dot8_f64(i64* %yp, i64* %xp, i32* %np, double* %o0p, double* %o1p, double* %o2p, double* %o3p, double* %o4p, double* %o5p, double* %o6p, double* %o7p) alwaysinline {
+entry:
+  %yi = load i64, i64* %yp
+  %y = inttoptr i64 %yi to double*
+  %xi = load i64, i64* %xp
+  %x = inttoptr i64 %xi to double*
+  %n32 = load i32, i32* %np
+  %n = sext i32 %n32 to i64
+  %y0 = getelementptr double, double* %y, i64 0
+  %y1 = getelementptr double, double* %y0, i64 %n
+  %y2 = getelementptr double, double* %y1, i64 %n
+  %y3 = getelementptr double, double* %y2, i64 %n
+  %y4 = getelementptr double, double* %y3, i64 %n
+  %y5 = getelementptr double, double* %y4, i64 %n
+  %y6 = getelementptr double, double* %y5, i64 %n
+  %y7 = getelementptr double, double* %y6, i64 %n
+  br label %loop
+loop:
+  %i = phi i64 [0, %entry], [%inext, %loop]
+  %s0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
+  %s0_1 = phi <8 x double> [zeroinitializer, %entry], [%t0_1, %loop]
+  %s1_0 = phi <8 x double> [zeroinitializer, %entry], [%t1_0, %loop]
+  %s1_1 = phi <8 x double> [zeroinitializer, %entry], [%t1_1, %loop]
+  %s2_0 = phi <8 x double> [zeroinitializer, %entry], [%t2_0, %loop]
+  %s2_1 = phi <8 x double> [zeroinitializer, %entry], [%t2_1, %loop]
+  %s3_0 = phi <8 x double> [zeroinitializer, %entry], [%t3_0, %loop]
+  %s3_1 = phi <8 x double> [zeroinitializer, %entry], [%t3_1, %loop]
+  %s4_0 = phi <8 x double> [zeroinitializer, %entry], [%t4_0, %loop]
+  %s4_1 = phi <8 x double> [zeroinitializer, %entry], [%t4_1, %loop]
+  %s5_0 = phi <8 x double> [zeroinitializer, %entry], [%t5_0, %loop]
+  %s5_1 = phi <8 x double> [zeroinitializer, %entry], [%t5_1, %loop]
+  %s6_0 = phi <8 x double> [zeroinitializer, %entry], [%t6_0, %loop]
+  %s6_1 = phi <8 x double> [zeroinitializer, %entry], [%t6_1, %loop]
+  %s7_0 = phi <8 x double> [zeroinitializer, %entry], [%t7_0, %loop]
+  %s7_1 = phi <8 x double> [zeroinitializer, %entry], [%t7_1, %loop]
+  %i2 = add i64 %i, 8
+  %x0_p = getelementptr double, double* %x, i64 %i
+  %x0_q = bitcast double* %x0_p to <8 x double>*
+  %x0 = load <8 x double>, <8 x double>* %x0_q, align 8
+  %x1_p = getelementptr double, double* %x, i64 %i2
+  %x1_q = bitcast double* %x1_p to <8 x double>*
+  %x1 = load <8 x double>, <8 x double>* %x1_q, align 8
+  %v0_0_p = getelementptr double, double* %y0, i64 %i
+  %v0_0_q = bitcast double* %v0_0_p to <8 x double>*
+  %v0_0 = load <8 x double>, <8 x double>* %v0_0_q, align 8
+  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0_0, <8 x double> %x0, <8 x double> %s0_0)
+  %v0_1_p = getelementptr double, double* %y0, i64 %i2
+  %v0_1_q = bitcast double* %v0_1_p to <8 x double>*
+  %v0_1 = load <8 x double>, <8 x double>* %v0_1_q, align 8
+  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0_1, <8 x double> %x1, <8 x double> %s0_1)
+  %v1_0_p = getelementptr double, double* %y1, i64 %i
+  %v1_0_q = bitcast double* %v1_0_p to <8 x double>*
+  %v1_0 = load <8 x double>, <8 x double>* %v1_0_q, align 8
+  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1_0, <8 x double> %x0, <8 x double> %s1_0)
+  %v1_1_p = getelementptr double, double* %y1, i64 %i2
+  %v1_1_q = bitcast double* %v1_1_p to <8 x double>*
+  %v1_1 = load <8 x double>, <8 x double>* %v1_1_q, align 8
+  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1_1, <8 x double> %x1, <8 x double> %s1_1)
+  %v2_0_p = getelementptr double, double* %y2, i64 %i
+  %v2_0_q = bitcast double* %v2_0_p to <8 x double>*
+  %v2_0 = load <8 x double>, <8 x double>* %v2_0_q, align 8
+  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2_0, <8 x double> %x0, <8 x double> %s2_0)
+  %v2_1_p = getelementptr double, double* %y2, i64 %i2
+  %v2_1_q = bitcast double* %v2_1_p to <8 x double>*
+  %v2_1 = load <8 x double>, <8 x double>* %v2_1_q, align 8
+  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2_1, <8 x double> %x1, <8 x double> %s2_1)
+  %v3_0_p = getelementptr double, double* %y3, i64 %i
+  %v3_0_q = bitcast double* %v3_0_p to <8 x double>*
+  %v3_0 = load <8 x double>, <8 x double>* %v3_0_q, align 8
+  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3_0, <8 x double> %x0, <8 x double> %s3_0)
+  %v3_1_p = getelementptr double, double* %y3, i64 %i2
+  %v3_1_q = bitcast double* %v3_1_p to <8 x double>*
+  %v3_1 = load <8 x double>, <8 x double>* %v3_1_q, align 8
+  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %v4_0_p = getelementptr double, double* %y4, i64 %i
+  %v4_0_q = bitcast double* %v4_0_p to <8 x double>*
+  %v4_0 = load <8 x double>, <8 x double>* %v4_0_q, align 8
+  %t4_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v4_0, <8 x double> %x0, <8 x double> %s4_0)
+  %v4_1_p = getelementptr double, double* %y4, i64 %i2
+  %v4_1_q = bitcast double* %v4_1_p to <8 x double>*
+  %v4_1 = load <8 x double>, <8 x double>* %v4_1_q, align 8
+  %t4_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v4_1, <8 x double> %x1, <8 x double> %s4_1)
+  %v5_0_p = getelementptr double, double* %y5, i64 %i
+  %v5_0_q = bitcast double* %v5_0_p to <8 x double>*
+  %v5_0 = load <8 x double>, <8 x double>* %v5_0_q, align 8
+  %t5_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v5_0, <8 x double> %x0, <8 x double> %s5_0)
+  %v5_1_p = getelementptr double, double* %y5, i64 %i2
+  %v5_1_q = bitcast double* %v5_1_p to <8 x double>*
+  %v5_1 = load <8 x double>, <8 x double>* %v5_1_q, align 8
+  %t5_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v5_1, <8 x double> %x1, <8 x double> %s5_1)
+  %v6_0_p = getelementptr double, double* %y6, i64 %i
+  %v6_0_q = bitcast double* %v6_0_p to <8 x double>*
+  %v6_0 = load <8 x double>, <8 x double>* %v6_0_q, align 8
+  %t6_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v6_0, <8 x double> %x0, <8 x double> %s6_0)
+  %v6_1_p = getelementptr double, double* %y6, i64 %i2
+  %v6_1_q = bitcast double* %v6_1_p to <8 x double>*
+  %v6_1 = load <8 x double>, <8 x double>* %v6_1_q, align 8
+  %t6_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v6_1, <8 x double> %x1, <8 x double> %s6_1)
+  %v7_0_p = getelementptr double, double* %y7, i64 %i
+  %v7_0_q = bitcast double* %v7_0_p to <8 x double>*
+  %v7_0 = load <8 x double>, <8 x double>* %v7_0_q, align 8
+  %t7_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v7_0, <8 x double> %x0, <8 x double> %s7_0)
+  %v7_1_p = getelementptr double, double* %y7, i64 %i2
+  %v7_1_q = bitcast double* %v7_1_p to <8 x double>*
+  %v7_1 = load <8 x double>, <8 x double>* %v7_1_q, align 8
+  %t7_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v7_1, <8 x double> %x1, <8 x double> %s7_1)
+  %inext = add nuw nsw i64 %i, 16
+  %done = icmp sge i64 %inext, %n
+  br i1 %done, label %exit, label %loop
+exit:
+  %u0 = fadd reassoc nsz contract <8 x double> %t0_0, %t0_1
+  %e0 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u0)
+  store double %e0, double* %o0p
+  %u1 = fadd reassoc nsz contract <8 x double> %t1_0, %t1_1
+  %e1 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u1)
+  store double %e1, double* %o1p
+  %u2 = fadd reassoc nsz contract <8 x double> %t2_0, %t2_1
+  %e2 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u2)
+  store double %e2, double* %o2p
+  %u3 = fadd reassoc nsz contract <8 x double> %t3_0, %t3_1
+  %e3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u3)
+  store double %e3, double* %o3p
+  %u4 = fadd reassoc nsz contract <8 x double> %t4_0, %t4_1
+  %e4 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u4)
+  store double %e4, double* %o4p
+  %u5 = fadd reassoc nsz contract <8 x double> %t5_0, %t5_1
+  %e5 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u5)
+  store double %e5, double* %o5p
+  %u6 = fadd reassoc nsz contract <8 x double> %t6_0, %t6_1
+  %e6 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u6)
+  store double %e6, double* %o6p
+  %u7 = fadd reassoc nsz contract <8 x double> %t7_0, %t7_1
+  %e7 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u7)
+  store double %e7, double* %o7p
+  ret void
+}
+
+; axpy8_f64 of rows y with scalars s into a, and dot8_f64 of rows z against x into out, in one
 ; loop (the two are independent: their latencies overlap)
-define void @dot_axpy4_f64(i64* %ap, i64* %yp, i32* %np, i32* %firstp, double* %b0p, double* %b1p, double* %b2p, double* %b3p, i64* %zp, i64* %xp, double* %o0p, double* %o1p, double* %o2p, double* %o3p) alwaysinline {
+define void @dot_axpy8_f64(i64* %ap, i64* %yp, i32* %np, i32* %firstp, double* %b0p, double* %b1p, double* %b2p, double* %b3p, double* %b4p, double* %b5p, double* %b6p, double* %b7p, i64* %zp, i64* %xp, double* %o0p, double* %o1p, double* %o2p, double* %o3p, double* %o4p, double* %o5p, double* %o6p, double* %o7p) alwaysinline {
 entry:
   %ai = load i64, i64* %ap
   %a = inttoptr i64 %ai to double*
@@ -166,10 +304,18 @@ entry:
   %y1 = getelementptr double, double* %y0, i64 %n
   %y2 = getelementptr double, double* %y1, i64 %n
   %y3 = getelementptr double, double* %y2, i64 %n
+  %y4 = getelementptr double, double* %y3, i64 %n
+  %y5 = getelementptr double, double* %y4, i64 %n
+  %y6 = getelementptr double, double* %y5, i64 %n
+  %y7 = getelementptr double, double* %y6, i64 %n
   %z0 = getelementptr double, double* %z, i64 0
   %z1 = getelementptr double, double* %z0, i64 %n
   %z2 = getelementptr double, double* %z1, i64 %n
   %z3 = getelementptr double, double* %z2, i64 %n
+  %z4 = getelementptr double, double* %z3, i64 %n
+  %z5 = getelementptr double, double* %z4, i64 %n
+  %z6 = getelementptr double, double* %z5, i64 %n
+  %z7 = getelementptr double, double* %z6, i64 %n
   %f = load i32, i32* %firstp
   %first = icmp ne i32 %f, 0
   %b0s = load double, double* %b0p
@@ -184,6 +330,18 @@ entry:
   %b3s = load double, double* %b3p
   %b3_ = insertelement <8 x double> undef, double %b3s, i32 0
   %b3 = shufflevector <8 x double> %b3_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b4s = load double, double* %b4p
+  %b4_ = insertelement <8 x double> undef, double %b4s, i32 0
+  %b4 = shufflevector <8 x double> %b4_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b5s = load double, double* %b5p
+  %b5_ = insertelement <8 x double> undef, double %b5s, i32 0
+  %b5 = shufflevector <8 x double> %b5_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b6s = load double, double* %b6p
+  %b6_ = insertelement <8 x double> undef, double %b6s, i32 0
+  %b6 = shufflevector <8 x double> %b6_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b7s = load double, double* %b7p
+  %b7_ = insertelement <8 x double> undef, double %b7s, i32 0
+  %b7 = shufflevector <8 x double> %b7_, <8 x double> undef, <8 x i32> zeroinitializer
   br label %loop
 loop:
   %i = phi i64 [0, %entry], [%inext, %loop]
@@ -191,6 +349,10 @@ loop:
   %c1 = phi <8 x double> [zeroinitializer, %entry], [%d1, %loop]
   %c2 = phi <8 x double> [zeroinitializer, %entry], [%d2, %loop]
   %c3 = phi <8 x double> [zeroinitializer, %entry], [%d3, %loop]
+  %c4 = phi <8 x double> [zeroinitializer, %entry], [%d4, %loop]
+  %c5 = phi <8 x double> [zeroinitializer, %entry], [%d5, %loop]
+  %c6 = phi <8 x double> [zeroinitializer, %entry], [%d6, %loop]
+  %c7 = phi <8 x double> [zeroinitializer, %entry], [%d7, %loop]
   %al_p = getelementptr double, double* %a, i64 %i
   %al_q = bitcast double* %al_p to <8 x double>*
   %al = load <8 x double>, <8 x double>* %al_q, align 8
@@ -211,9 +373,25 @@ loop:
   %v3_q = bitcast double* %v3_p to <8 x double>*
   %v3 = load <8 x double>, <8 x double>* %v3_q, align 8
   %r4 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3, <8 x double> %b3, <8 x double> %r3)
-  %r4_sp = getelementptr double, double* %a, i64 %i
-  %r4_sq = bitcast double* %r4_sp to <8 x double>*
-  store <8 x double> %r4, <8 x double>* %r4_sq, align 8
+  %v4_p = getelementptr double, double* %y4, i64 %i
+  %v4_q = bitcast double* %v4_p to <8 x double>*
+  %v4 = load <8 x double>, <8 x double>* %v4_q, align 8
+  %r5 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v4, <8 x double> %b4, <8 x double> %r4)
+  %v5_p = getelementptr double, double* %y5, i64 %i
+  %v5_q = bitcast double* %v5_p to <8 x double>*
+  %v5 = load <8 x double>, <8 x double>* %v5_q, align 8
+  %r6 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v5, <8 x double> %b5, <8 x double> %r5)
+  %v6_p = getelementptr double, double* %y6, i64 %i
+  %v6_q = bitcast double* %v6_p to <8 x double>*
+  %v6 = load <8 x double>, <8 x double>* %v6_q, align 8
+  %r7 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v6, <8 x double> %b6, <8 x double> %r6)
+  %v7_p = getelementptr double, double* %y7, i64 %i
+  %v7_q = bitcast double* %v7_p to <8 x double>*
+  %v7 = load <8 x double>, <8 x double>* %v7_q, align 8
+  %r8 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v7, <8 x double> %b7, <8 x double> %r7)
+  %r8_sp = getelementptr double, double* %a, i64 %i
+  %r8_sq = bitcast double* %r8_sp to <8 x double>*
+  store <8 x double> %r8, <8 x double>* %r8_sq, align 8
   %xv_p = getelementptr double, double* %x, i64 %i
   %xv_q = bitcast double* %xv_p to <8 x double>*
   %xv = load <8 x double>, <8 x double>* %xv_q, align 8
@@ -233,6 +411,22 @@ loop:
   %w3_q = bitcast double* %w3_p to <8 x double>*
   %w3 = load <8 x double>, <8 x double>* %w3_q, align 8
   %d3 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3, <8 x double> %xv, <8 x double> %c3)
+  %w4_p = getelementptr double, double* %z4, i64 %i
+  %w4_q = bitcast double* %w4_p to <8 x double>*
+  %w4 = load <8 x double>, <8 x double>* %w4_q, align 8
+  %d4 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w4, <8 x double> %xv, <8 x double> %c4)
+  %w5_p = getelementptr double, double* %z5, i64 %i
+  %w5_q = bitcast double* %w5_p to <8 x double>*
+  %w5 = load <8 x double>, <8 x double>* %w5_q, align 8
+  %d5 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w5, <8 x double> %xv, <8 x double> %c5)
+  %w6_p = getelementptr double, double* %z6, i64 %i
+  %w6_q = bitcast double* %w6_p to <8 x double>*
+  %w6 = load <8 x double>, <8 x double>* %w6_q, align 8
+  %d6 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w6, <8 x double> %xv, <8 x double> %c6)
+  %w7_p = getelementptr double, double* %z7, i64 %i
+  %w7_q = bitcast double* %w7_p to <8 x double>*
+  %w7 = load <8 x double>, <8 x double>* %w7_q, align 8
+  %d7 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w7, <8 x double> %xv, <8 x double> %c7)
   %inext = add nuw nsw i64 %i, 8
   %done = icmp sge i64 %inext, %n
   br i1 %done, label %exit, label %loop
@@ -245,11 +439,112 @@ exit:
   store double %g2, double* %o2p
   %g3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d3)
   store double %g3, double* %o3p
+  %g4 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d4)
+  store double %g4, double* %o4p
+  %g5 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d5)
+  store double %g5, double* %o5p
+  %g6 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d6)
+  store double %g6, double* %o6p
+  %g7 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d7)
+  store double %g7, double* %o7p
   ret void
 }
 
-; out_r = sum_i y[r n + i] x[i], 0 <= r < 4: rows of a f32 table against a float64 row
-define void @dot4_f32(i64* %yp, i64* %xp, i32* %np, double* %o0p, double* %o1p, double* %o2p, double* %o3p) alwaysinline {
+; a[i] = (first ? 0 : a[i]) + y[i] s_0 + y[n + i] s_1 + ..., 0 <= i < n: 8 rows of a f64 table
+; into a float64 row
+define void @axpy8_f64(i64* %ap, i64* %yp, i32* %np, i32* %firstp, double* %b0p, double* %b1p, double* %b2p, double* %b3p, double* %b4p, double* %b5p, double* %b6p, double* %b7p) alwaysinline {
+entry:
+  %ai = load i64, i64* %ap
+  %a = inttoptr i64 %ai to double*
+  %yi = load i64, i64* %yp
+  %y = inttoptr i64 %yi to double*
+  %n32 = load i32, i32* %np
+  %n = sext i32 %n32 to i64
+  %y0 = getelementptr double, double* %y, i64 0
+  %y1 = getelementptr double, double* %y0, i64 %n
+  %y2 = getelementptr double, double* %y1, i64 %n
+  %y3 = getelementptr double, double* %y2, i64 %n
+  %y4 = getelementptr double, double* %y3, i64 %n
+  %y5 = getelementptr double, double* %y4, i64 %n
+  %y6 = getelementptr double, double* %y5, i64 %n
+  %y7 = getelementptr double, double* %y6, i64 %n
+  %f = load i32, i32* %firstp
+  %first = icmp ne i32 %f, 0
+  %b0s = load double, double* %b0p
+  %b0_ = insertelement <8 x double> undef, double %b0s, i32 0
+  %b0 = shufflevector <8 x double> %b0_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b1s = load double, double* %b1p
+  %b1_ = insertelement <8 x double> undef, double %b1s, i32 0
+  %b1 = shufflevector <8 x double> %b1_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b2s = load double, double* %b2p
+  %b2_ = insertelement <8 x double> undef, double %b2s, i32 0
+  %b2 = shufflevector <8 x double> %b2_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b3s = load double, double* %b3p
+  %b3_ = insertelement <8 x double> undef, double %b3s, i32 0
+  %b3 = shufflevector <8 x double> %b3_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b4s = load double, double* %b4p
+  %b4_ = insertelement <8 x double> undef, double %b4s, i32 0
+  %b4 = shufflevector <8 x double> %b4_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b5s = load double, double* %b5p
+  %b5_ = insertelement <8 x double> undef, double %b5s, i32 0
+  %b5 = shufflevector <8 x double> %b5_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b6s = load double, double* %b6p
+  %b6_ = insertelement <8 x double> undef, double %b6s, i32 0
+  %b6 = shufflevector <8 x double> %b6_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b7s = load double, double* %b7p
+  %b7_ = insertelement <8 x double> undef, double %b7s, i32 0
+  %b7 = shufflevector <8 x double> %b7_, <8 x double> undef, <8 x i32> zeroinitializer
+  br label %loop
+loop:
+  %i = phi i64 [0, %entry], [%inext, %loop]
+  %al_p = getelementptr double, double* %a, i64 %i
+  %al_q = bitcast double* %al_p to <8 x double>*
+  %al = load <8 x double>, <8 x double>* %al_q, align 8
+  %r0 = select i1 %first, <8 x double> zeroinitializer, <8 x double> %al
+  %v0_p = getelementptr double, double* %y0, i64 %i
+  %v0_q = bitcast double* %v0_p to <8 x double>*
+  %v0 = load <8 x double>, <8 x double>* %v0_q, align 8
+  %r1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0, <8 x double> %b0, <8 x double> %r0)
+  %v1_p = getelementptr double, double* %y1, i64 %i
+  %v1_q = bitcast double* %v1_p to <8 x double>*
+  %v1 = load <8 x double>, <8 x double>* %v1_q, align 8
+  %r2 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1, <8 x double> %b1, <8 x double> %r1)
+  %v2_p = getelementptr double, double* %y2, i64 %i
+  %v2_q = bitcast double* %v2_p to <8 x double>*
+  %v2 = load <8 x double>, <8 x double>* %v2_q, align 8
+  %r3 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2, <8 x double> %b2, <8 x double> %r2)
+  %v3_p = getelementptr double, double* %y3, i64 %i
+  %v3_q = bitcast double* %v3_p to <8 x double>*
+  %v3 = load <8 x double>, <8 x double>* %v3_q, align 8
+  %r4 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3, <8 x double> %b3, <8 x double> %r3)
+  %v4_p = getelementptr double, double* %y4, i64 %i
+  %v4_q = bitcast double* %v4_p to <8 x double>*
+  %v4 = load <8 x double>, <8 x double>* %v4_q, align 8
+  %r5 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v4, <8 x double> %b4, <8 x double> %r4)
+  %v5_p = getelementptr double, double* %y5, i64 %i
+  %v5_q = bitcast double* %v5_p to <8 x double>*
+  %v5 = load <8 x double>, <8 x double>* %v5_q, align 8
+  %r6 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v5, <8 x double> %b5, <8 x double> %r5)
+  %v6_p = getelementptr double, double* %y6, i64 %i
+  %v6_q = bitcast double* %v6_p to <8 x double>*
+  %v6 = load <8 x double>, <8 x double>* %v6_q, align 8
+  %r7 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v6, <8 x double> %b6, <8 x double> %r6)
+  %v7_p = getelementptr double, double* %y7, i64 %i
+  %v7_q = bitcast double* %v7_p to <8 x double>*
+  %v7 = load <8 x double>, <8 x double>* %v7_q, align 8
+  %r8 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v7, <8 x double> %b7, <8 x double> %r7)
+  %r8_sp = getelementptr double, double* %a, i64 %i
+  %r8_sq = bitcast double* %r8_sp to <8 x double>*
+  store <8 x double> %r8, <8 x double>* %r8_sq, align 8
+  %inext = add nuw nsw i64 %i, 8
+  %done = icmp sge i64 %inext, %n
+  br i1 %done, label %exit, label %loop
+exit:
+  ret void
+}
+
+; out_r = sum_i y[r n + i] x[i], 0 <= r < 8: rows of a f32 table against a float64 row
+define void @dot8_f32(i64* %yp, i64* %xp, i32* %np, double* %o0p, double* %o1p, double* %o2p, double* %o3p, double* %o4p, double* %o5p, double* %o6p, double* %o7p) alwaysinline {
 entry:
   %yi = load i64, i64* %yp
   %y = inttoptr i64 %yi to float*
@@ -261,6 +556,10 @@ entry:
   %y1 = getelementptr float, float* %y0, i64 %n
   %y2 = getelementptr float, float* %y1, i64 %n
   %y3 = getelementptr float, float* %y2, i64 %n
+  %y4 = getelementptr float, float* %y3, i64 %n
+  %y5 = getelementptr float, float* %y4, i64 %n
+  %y6 = getelementptr float, float* %y5, i64 %n
+  %y7 = getelementptr float, float* %y6, i64 %n
   br label %loop
 loop:
   %i = phi i64 [0, %entry], [%inext, %loop]
@@ -272,6 +571,14 @@ loop:
   %s2_1 = phi <8 x double> [zeroinitializer, %entry], [%t2_1, %loop]
   %s3_0 = phi <8 x double> [zeroinitializer, %entry], [%t3_0, %loop]
   %s3_1 = phi <8 x double> [zeroinitializer, %entry], [%t3_1, %loop]
+  %s4_0 = phi <8 x double> [zeroinitializer, %entry], [%t4_0, %loop]
+  %s4_1 = phi <8 x double> [zeroinitializer, %entry], [%t4_1, %loop]
+  %s5_0 = phi <8 x double> [zeroinitializer, %entry], [%t5_0, %loop]
+  %s5_1 = phi <8 x double> [zeroinitializer, %entry], [%t5_1, %loop]
+  %s6_0 = phi <8 x double> [zeroinitializer, %entry], [%t6_0, %loop]
+  %s6_1 = phi <8 x double> [zeroinitializer, %entry], [%t6_1, %loop]
+  %s7_0 = phi <8 x double> [zeroinitializer, %entry], [%t7_0, %loop]
+  %s7_1 = phi <8 x double> [zeroinitializer, %entry], [%t7_1, %loop]
   %i2 = add i64 %i, 8
   %x0_p = getelementptr double, double* %x, i64 %i
   %x0_q = bitcast double* %x0_p to <8 x double>*
@@ -319,6 +626,46 @@ loop:
   %v3_1_w = load <8 x float>, <8 x float>* %v3_1_q, align 4
   %v3_1 = fpext <8 x float> %v3_1_w to <8 x double>
   %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %v4_0_p = getelementptr float, float* %y4, i64 %i
+  %v4_0_q = bitcast float* %v4_0_p to <8 x float>*
+  %v4_0_w = load <8 x float>, <8 x float>* %v4_0_q, align 4
+  %v4_0 = fpext <8 x float> %v4_0_w to <8 x double>
+  %t4_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v4_0, <8 x double> %x0, <8 x double> %s4_0)
+  %v4_1_p = getelementptr float, float* %y4, i64 %i2
+  %v4_1_q = bitcast float* %v4_1_p to <8 x float>*
+  %v4_1_w = load <8 x float>, <8 x float>* %v4_1_q, align 4
+  %v4_1 = fpext <8 x float> %v4_1_w to <8 x double>
+  %t4_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v4_1, <8 x double> %x1, <8 x double> %s4_1)
+  %v5_0_p = getelementptr float, float* %y5, i64 %i
+  %v5_0_q = bitcast float* %v5_0_p to <8 x float>*
+  %v5_0_w = load <8 x float>, <8 x float>* %v5_0_q, align 4
+  %v5_0 = fpext <8 x float> %v5_0_w to <8 x double>
+  %t5_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v5_0, <8 x double> %x0, <8 x double> %s5_0)
+  %v5_1_p = getelementptr float, float* %y5, i64 %i2
+  %v5_1_q = bitcast float* %v5_1_p to <8 x float>*
+  %v5_1_w = load <8 x float>, <8 x float>* %v5_1_q, align 4
+  %v5_1 = fpext <8 x float> %v5_1_w to <8 x double>
+  %t5_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v5_1, <8 x double> %x1, <8 x double> %s5_1)
+  %v6_0_p = getelementptr float, float* %y6, i64 %i
+  %v6_0_q = bitcast float* %v6_0_p to <8 x float>*
+  %v6_0_w = load <8 x float>, <8 x float>* %v6_0_q, align 4
+  %v6_0 = fpext <8 x float> %v6_0_w to <8 x double>
+  %t6_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v6_0, <8 x double> %x0, <8 x double> %s6_0)
+  %v6_1_p = getelementptr float, float* %y6, i64 %i2
+  %v6_1_q = bitcast float* %v6_1_p to <8 x float>*
+  %v6_1_w = load <8 x float>, <8 x float>* %v6_1_q, align 4
+  %v6_1 = fpext <8 x float> %v6_1_w to <8 x double>
+  %t6_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v6_1, <8 x double> %x1, <8 x double> %s6_1)
+  %v7_0_p = getelementptr float, float* %y7, i64 %i
+  %v7_0_q = bitcast float* %v7_0_p to <8 x float>*
+  %v7_0_w = load <8 x float>, <8 x float>* %v7_0_q, align 4
+  %v7_0 = fpext <8 x float> %v7_0_w to <8 x double>
+  %t7_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v7_0, <8 x double> %x0, <8 x double> %s7_0)
+  %v7_1_p = getelementptr float, float* %y7, i64 %i2
+  %v7_1_q = bitcast float* %v7_1_p to <8 x float>*
+  %v7_1_w = load <8 x float>, <8 x float>* %v7_1_q, align 4
+  %v7_1 = fpext <8 x float> %v7_1_w to <8 x double>
+  %t7_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v7_1, <8 x double> %x1, <8 x double> %s7_1)
   %inext = add nuw nsw i64 %i, 16
   %done = icmp sge i64 %inext, %n
   br i1 %done, label %exit, label %loop
@@ -335,77 +682,24 @@ exit:
   %u3 = fadd reassoc nsz contract <8 x double> %t3_0, %t3_1
   %e3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u3)
   store double %e3, double* %o3p
+  %u4 = fadd reassoc nsz contract <8 x double> %t4_0, %t4_1
+  %e4 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u4)
+  store double %e4, double* %o4p
+  %u5 = fadd reassoc nsz contract <8 x double> %t5_0, %t5_1
+  %e5 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u5)
+  store double %e5, double* %o5p
+  %u6 = fadd reassoc nsz contract <8 x double> %t6_0, %t6_1
+  %e6 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u6)
+  store double %e6, double* %o6p
+  %u7 = fadd reassoc nsz contract <8 x double> %t7_0, %t7_1
+  %e7 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u7)
+  store double %e7, double* %o7p
   ret void
 }
 
-; a[i] = (first ? 0 : a[i]) + y[i] s_0 + y[n + i] s_1 + ..., 0 <= i < n: 4 rows of a f32 table
-; into a float64 row
-define void @axpy4_f32(i64* %ap, i64* %yp, i32* %np, i32* %firstp, double* %b0p, double* %b1p, double* %b2p, double* %b3p) alwaysinline {
-entry:
-  %ai = load i64, i64* %ap
-  %a = inttoptr i64 %ai to double*
-  %yi = load i64, i64* %yp
-  %y = inttoptr i64 %yi to float*
-  %n32 = load i32, i32* %np
-  %n = sext i32 %n32 to i64
-  %y0 = getelementptr float, float* %y, i64 0
-  %y1 = getelementptr float, float* %y0, i64 %n
-  %y2 = getelementptr float, float* %y1, i64 %n
-  %y3 = getelementptr float, float* %y2, i64 %n
-  %f = load i32, i32* %firstp
-  %first = icmp ne i32 %f, 0
-  %b0s = load double, double* %b0p
-  %b0_ = insertelement <8 x double> undef, double %b0s, i32 0
-  %b0 = shufflevector <8 x double> %b0_, <8 x double> undef, <8 x i32> zeroinitializer
-  %b1s = load double, double* %b1p
-  %b1_ = insertelement <8 x double> undef, double %b1s, i32 0
-  %b1 = shufflevector <8 x double> %b1_, <8 x double> undef, <8 x i32> zeroinitializer
-  %b2s = load double, double* %b2p
-  %b2_ = insertelement <8 x double> undef, double %b2s, i32 0
-  %b2 = shufflevector <8 x double> %b2_, <8 x double> undef, <8 x i32> zeroinitializer
-  %b3s = load double, double* %b3p
-  %b3_ = insertelement <8 x double> undef, double %b3s, i32 0
-  %b3 = shufflevector <8 x double> %b3_, <8 x double> undef, <8 x i32> zeroinitializer
-  br label %loop
-loop:
-  %i = phi i64 [0, %entry], [%inext, %loop]
-  %al_p = getelementptr double, double* %a, i64 %i
-  %al_q = bitcast double* %al_p to <8 x double>*
-  %al = load <8 x double>, <8 x double>* %al_q, align 8
-  %r0 = select i1 %first, <8 x double> zeroinitializer, <8 x double> %al
-  %v0_p = getelementptr float, float* %y0, i64 %i
-  %v0_q = bitcast float* %v0_p to <8 x float>*
-  %v0_w = load <8 x float>, <8 x float>* %v0_q, align 4
-  %v0 = fpext <8 x float> %v0_w to <8 x double>
-  %r1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0, <8 x double> %b0, <8 x double> %r0)
-  %v1_p = getelementptr float, float* %y1, i64 %i
-  %v1_q = bitcast float* %v1_p to <8 x float>*
-  %v1_w = load <8 x float>, <8 x float>* %v1_q, align 4
-  %v1 = fpext <8 x float> %v1_w to <8 x double>
-  %r2 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1, <8 x double> %b1, <8 x double> %r1)
-  %v2_p = getelementptr float, float* %y2, i64 %i
-  %v2_q = bitcast float* %v2_p to <8 x float>*
-  %v2_w = load <8 x float>, <8 x float>* %v2_q, align 4
-  %v2 = fpext <8 x float> %v2_w to <8 x double>
-  %r3 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2, <8 x double> %b2, <8 x double> %r2)
-  %v3_p = getelementptr float, float* %y3, i64 %i
-  %v3_q = bitcast float* %v3_p to <8 x float>*
-  %v3_w = load <8 x float>, <8 x float>* %v3_q, align 4
-  %v3 = fpext <8 x float> %v3_w to <8 x double>
-  %r4 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3, <8 x double> %b3, <8 x double> %r3)
-  %r4_sp = getelementptr double, double* %a, i64 %i
-  %r4_sq = bitcast double* %r4_sp to <8 x double>*
-  store <8 x double> %r4, <8 x double>* %r4_sq, align 8
-  %inext = add nuw nsw i64 %i, 8
-  %done = icmp sge i64 %inext, %n
-  br i1 %done, label %exit, label %loop
-exit:
-  ret void
-}
-
-; axpy4_f32 of rows y with scalars s into a, and dot4_f32 of rows z against x into out, in one
+; axpy8_f32 of rows y with scalars s into a, and dot8_f32 of rows z against x into out, in one
 ; loop (the two are independent: their latencies overlap)
-define void @dot_axpy4_f32(i64* %ap, i64* %yp, i32* %np, i32* %firstp, double* %b0p, double* %b1p, double* %b2p, double* %b3p, i64* %zp, i64* %xp, double* %o0p, double* %o1p, double* %o2p, double* %o3p) alwaysinline {
+define void @dot_axpy8_f32(i64* %ap, i64* %yp, i32* %np, i32* %firstp, double* %b0p, double* %b1p, double* %b2p, double* %b3p, double* %b4p, double* %b5p, double* %b6p, double* %b7p, i64* %zp, i64* %xp, double* %o0p, double* %o1p, double* %o2p, double* %o3p, double* %o4p, double* %o5p, double* %o6p, double* %o7p) alwaysinline {
 entry:
   %ai = load i64, i64* %ap
   %a = inttoptr i64 %ai to double*
@@ -421,10 +715,18 @@ entry:
   %y1 = getelementptr float, float* %y0, i64 %n
   %y2 = getelementptr float, float* %y1, i64 %n
   %y3 = getelementptr float, float* %y2, i64 %n
+  %y4 = getelementptr float, float* %y3, i64 %n
+  %y5 = getelementptr float, float* %y4, i64 %n
+  %y6 = getelementptr float, float* %y5, i64 %n
+  %y7 = getelementptr float, float* %y6, i64 %n
   %z0 = getelementptr float, float* %z, i64 0
   %z1 = getelementptr float, float* %z0, i64 %n
   %z2 = getelementptr float, float* %z1, i64 %n
   %z3 = getelementptr float, float* %z2, i64 %n
+  %z4 = getelementptr float, float* %z3, i64 %n
+  %z5 = getelementptr float, float* %z4, i64 %n
+  %z6 = getelementptr float, float* %z5, i64 %n
+  %z7 = getelementptr float, float* %z6, i64 %n
   %f = load i32, i32* %firstp
   %first = icmp ne i32 %f, 0
   %b0s = load double, double* %b0p
@@ -439,6 +741,18 @@ entry:
   %b3s = load double, double* %b3p
   %b3_ = insertelement <8 x double> undef, double %b3s, i32 0
   %b3 = shufflevector <8 x double> %b3_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b4s = load double, double* %b4p
+  %b4_ = insertelement <8 x double> undef, double %b4s, i32 0
+  %b4 = shufflevector <8 x double> %b4_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b5s = load double, double* %b5p
+  %b5_ = insertelement <8 x double> undef, double %b5s, i32 0
+  %b5 = shufflevector <8 x double> %b5_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b6s = load double, double* %b6p
+  %b6_ = insertelement <8 x double> undef, double %b6s, i32 0
+  %b6 = shufflevector <8 x double> %b6_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b7s = load double, double* %b7p
+  %b7_ = insertelement <8 x double> undef, double %b7s, i32 0
+  %b7 = shufflevector <8 x double> %b7_, <8 x double> undef, <8 x i32> zeroinitializer
   br label %loop
 loop:
   %i = phi i64 [0, %entry], [%inext, %loop]
@@ -446,6 +760,10 @@ loop:
   %c1 = phi <8 x double> [zeroinitializer, %entry], [%d1, %loop]
   %c2 = phi <8 x double> [zeroinitializer, %entry], [%d2, %loop]
   %c3 = phi <8 x double> [zeroinitializer, %entry], [%d3, %loop]
+  %c4 = phi <8 x double> [zeroinitializer, %entry], [%d4, %loop]
+  %c5 = phi <8 x double> [zeroinitializer, %entry], [%d5, %loop]
+  %c6 = phi <8 x double> [zeroinitializer, %entry], [%d6, %loop]
+  %c7 = phi <8 x double> [zeroinitializer, %entry], [%d7, %loop]
   %al_p = getelementptr double, double* %a, i64 %i
   %al_q = bitcast double* %al_p to <8 x double>*
   %al = load <8 x double>, <8 x double>* %al_q, align 8
@@ -470,9 +788,29 @@ loop:
   %v3_w = load <8 x float>, <8 x float>* %v3_q, align 4
   %v3 = fpext <8 x float> %v3_w to <8 x double>
   %r4 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3, <8 x double> %b3, <8 x double> %r3)
-  %r4_sp = getelementptr double, double* %a, i64 %i
-  %r4_sq = bitcast double* %r4_sp to <8 x double>*
-  store <8 x double> %r4, <8 x double>* %r4_sq, align 8
+  %v4_p = getelementptr float, float* %y4, i64 %i
+  %v4_q = bitcast float* %v4_p to <8 x float>*
+  %v4_w = load <8 x float>, <8 x float>* %v4_q, align 4
+  %v4 = fpext <8 x float> %v4_w to <8 x double>
+  %r5 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v4, <8 x double> %b4, <8 x double> %r4)
+  %v5_p = getelementptr float, float* %y5, i64 %i
+  %v5_q = bitcast float* %v5_p to <8 x float>*
+  %v5_w = load <8 x float>, <8 x float>* %v5_q, align 4
+  %v5 = fpext <8 x float> %v5_w to <8 x double>
+  %r6 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v5, <8 x double> %b5, <8 x double> %r5)
+  %v6_p = getelementptr float, float* %y6, i64 %i
+  %v6_q = bitcast float* %v6_p to <8 x float>*
+  %v6_w = load <8 x float>, <8 x float>* %v6_q, align 4
+  %v6 = fpext <8 x float> %v6_w to <8 x double>
+  %r7 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v6, <8 x double> %b6, <8 x double> %r6)
+  %v7_p = getelementptr float, float* %y7, i64 %i
+  %v7_q = bitcast float* %v7_p to <8 x float>*
+  %v7_w = load <8 x float>, <8 x float>* %v7_q, align 4
+  %v7 = fpext <8 x float> %v7_w to <8 x double>
+  %r8 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v7, <8 x double> %b7, <8 x double> %r7)
+  %r8_sp = getelementptr double, double* %a, i64 %i
+  %r8_sq = bitcast double* %r8_sp to <8 x double>*
+  store <8 x double> %r8, <8 x double>* %r8_sq, align 8
   %xv_p = getelementptr double, double* %x, i64 %i
   %xv_q = bitcast double* %xv_p to <8 x double>*
   %xv = load <8 x double>, <8 x double>* %xv_q, align 8
@@ -496,6 +834,26 @@ loop:
   %w3_w = load <8 x float>, <8 x float>* %w3_q, align 4
   %w3 = fpext <8 x float> %w3_w to <8 x double>
   %d3 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3, <8 x double> %xv, <8 x double> %c3)
+  %w4_p = getelementptr float, float* %z4, i64 %i
+  %w4_q = bitcast float* %w4_p to <8 x float>*
+  %w4_w = load <8 x float>, <8 x float>* %w4_q, align 4
+  %w4 = fpext <8 x float> %w4_w to <8 x double>
+  %d4 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w4, <8 x double> %xv, <8 x double> %c4)
+  %w5_p = getelementptr float, float* %z5, i64 %i
+  %w5_q = bitcast float* %w5_p to <8 x float>*
+  %w5_w = load <8 x float>, <8 x float>* %w5_q, align 4
+  %w5 = fpext <8 x float> %w5_w to <8 x double>
+  %d5 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w5, <8 x double> %xv, <8 x double> %c5)
+  %w6_p = getelementptr float, float* %z6, i64 %i
+  %w6_q = bitcast float* %w6_p to <8 x float>*
+  %w6_w = load <8 x float>, <8 x float>* %w6_q, align 4
+  %w6 = fpext <8 x float> %w6_w to <8 x double>
+  %d6 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w6, <8 x double> %xv, <8 x double> %c6)
+  %w7_p = getelementptr float, float* %z7, i64 %i
+  %w7_q = bitcast float* %w7_p to <8 x float>*
+  %w7_w = load <8 x float>, <8 x float>* %w7_q, align 4
+  %w7 = fpext <8 x float> %w7_w to <8 x double>
+  %d7 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w7, <8 x double> %xv, <8 x double> %c7)
   %inext = add nuw nsw i64 %i, 8
   %done = icmp sge i64 %inext, %n
   br i1 %done, label %exit, label %loop
@@ -508,6 +866,115 @@ exit:
   store double %g2, double* %o2p
   %g3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d3)
   store double %g3, double* %o3p
+  %g4 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d4)
+  store double %g4, double* %o4p
+  %g5 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d5)
+  store double %g5, double* %o5p
+  %g6 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d6)
+  store double %g6, double* %o6p
+  %g7 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %d7)
+  store double %g7, double* %o7p
+  ret void
+}
+
+; a[i] = (first ? 0 : a[i]) + y[i] s_0 + y[n + i] s_1 + ..., 0 <= i < n: 8 rows of a f32 table
+; into a float64 row
+define void @axpy8_f32(i64* %ap, i64* %yp, i32* %np, i32* %firstp, double* %b0p, double* %b1p, double* %b2p, double* %b3p, double* %b4p, double* %b5p, double* %b6p, double* %b7p) alwaysinline {
+entry:
+  %ai = load i64, i64* %ap
+  %a = inttoptr i64 %ai to double*
+  %yi = load i64, i64* %yp
+  %y = inttoptr i64 %yi to float*
+  %n32 = load i32, i32* %np
+  %n = sext i32 %n32 to i64
+  %y0 = getelementptr float, float* %y, i64 0
+  %y1 = getelementptr float, float* %y0, i64 %n
+  %y2 = getelementptr float, float* %y1, i64 %n
+  %y3 = getelementptr float, float* %y2, i64 %n
+  %y4 = getelementptr float, float* %y3, i64 %n
+  %y5 = getelementptr float, float* %y4, i64 %n
+  %y6 = getelementptr float, float* %y5, i64 %n
+  %y7 = getelementptr float, float* %y6, i64 %n
+  %f = load i32, i32* %firstp
+  %first = icmp ne i32 %f, 0
+  %b0s = load double, double* %b0p
+  %b0_ = insertelement <8 x double> undef, double %b0s, i32 0
+  %b0 = shufflevector <8 x double> %b0_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b1s = load double, double* %b1p
+  %b1_ = insertelement <8 x double> undef, double %b1s, i32 0
+  %b1 = shufflevector <8 x double> %b1_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b2s = load double, double* %b2p
+  %b2_ = insertelement <8 x double> undef, double %b2s, i32 0
+  %b2 = shufflevector <8 x double> %b2_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b3s = load double, double* %b3p
+  %b3_ = insertelement <8 x double> undef, double %b3s, i32 0
+  %b3 = shufflevector <8 x double> %b3_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b4s = load double, double* %b4p
+  %b4_ = insertelement <8 x double> undef, double %b4s, i32 0
+  %b4 = shufflevector <8 x double> %b4_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b5s = load double, double* %b5p
+  %b5_ = insertelement <8 x double> undef, double %b5s, i32 0
+  %b5 = shufflevector <8 x double> %b5_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b6s = load double, double* %b6p
+  %b6_ = insertelement <8 x double> undef, double %b6s, i32 0
+  %b6 = shufflevector <8 x double> %b6_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b7s = load double, double* %b7p
+  %b7_ = insertelement <8 x double> undef, double %b7s, i32 0
+  %b7 = shufflevector <8 x double> %b7_, <8 x double> undef, <8 x i32> zeroinitializer
+  br label %loop
+loop:
+  %i = phi i64 [0, %entry], [%inext, %loop]
+  %al_p = getelementptr double, double* %a, i64 %i
+  %al_q = bitcast double* %al_p to <8 x double>*
+  %al = load <8 x double>, <8 x double>* %al_q, align 8
+  %r0 = select i1 %first, <8 x double> zeroinitializer, <8 x double> %al
+  %v0_p = getelementptr float, float* %y0, i64 %i
+  %v0_q = bitcast float* %v0_p to <8 x float>*
+  %v0_w = load <8 x float>, <8 x float>* %v0_q, align 4
+  %v0 = fpext <8 x float> %v0_w to <8 x double>
+  %r1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0, <8 x double> %b0, <8 x double> %r0)
+  %v1_p = getelementptr float, float* %y1, i64 %i
+  %v1_q = bitcast float* %v1_p to <8 x float>*
+  %v1_w = load <8 x float>, <8 x float>* %v1_q, align 4
+  %v1 = fpext <8 x float> %v1_w to <8 x double>
+  %r2 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1, <8 x double> %b1, <8 x double> %r1)
+  %v2_p = getelementptr float, float* %y2, i64 %i
+  %v2_q = bitcast float* %v2_p to <8 x float>*
+  %v2_w = load <8 x float>, <8 x float>* %v2_q, align 4
+  %v2 = fpext <8 x float> %v2_w to <8 x double>
+  %r3 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2, <8 x double> %b2, <8 x double> %r2)
+  %v3_p = getelementptr float, float* %y3, i64 %i
+  %v3_q = bitcast float* %v3_p to <8 x float>*
+  %v3_w = load <8 x float>, <8 x float>* %v3_q, align 4
+  %v3 = fpext <8 x float> %v3_w to <8 x double>
+  %r4 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3, <8 x double> %b3, <8 x double> %r3)
+  %v4_p = getelementptr float, float* %y4, i64 %i
+  %v4_q = bitcast float* %v4_p to <8 x float>*
+  %v4_w = load <8 x float>, <8 x float>* %v4_q, align 4
+  %v4 = fpext <8 x float> %v4_w to <8 x double>
+  %r5 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v4, <8 x double> %b4, <8 x double> %r4)
+  %v5_p = getelementptr float, float* %y5, i64 %i
+  %v5_q = bitcast float* %v5_p to <8 x float>*
+  %v5_w = load <8 x float>, <8 x float>* %v5_q, align 4
+  %v5 = fpext <8 x float> %v5_w to <8 x double>
+  %r6 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v5, <8 x double> %b5, <8 x double> %r5)
+  %v6_p = getelementptr float, float* %y6, i64 %i
+  %v6_q = bitcast float* %v6_p to <8 x float>*
+  %v6_w = load <8 x float>, <8 x float>* %v6_q, align 4
+  %v6 = fpext <8 x float> %v6_w to <8 x double>
+  %r7 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v6, <8 x double> %b6, <8 x double> %r6)
+  %v7_p = getelementptr float, float* %y7, i64 %i
+  %v7_q = bitcast float* %v7_p to <8 x float>*
+  %v7_w = load <8 x float>, <8 x float>* %v7_q, align 4
+  %v7 = fpext <8 x float> %v7_w to <8 x double>
+  %r8 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v7, <8 x double> %b7, <8 x double> %r7)
+  %r8_sp = getelementptr double, double* %a, i64 %i
+  %r8_sq = bitcast double* %r8_sp to <8 x double>*
+  store <8 x double> %r8, <8 x double>* %r8_sq, align 8
+  %inext = add nuw nsw i64 %i, 8
+  %done = icmp sge i64 %inext, %n
+  br i1 %done, label %exit, label %loop
+exit:
   ret void
 }
 
@@ -574,6 +1041,73 @@ loop:
   %vn_sp = getelementptr double, double* %v, i64 %i
   %vn_sq = bitcast double* %vn_sp to <8 x double>*
   store <8 x double> %vn, <8 x double>* %vn_sq, align 8
+  %inext = add nuw nsw i64 %i, 8
+  %done = icmp sge i64 %inext, %n
+  br i1 %done, label %exit, label %loop
+exit:
+  ret void
+}
+
+; out[k] = amp sin((k + 1) θ), 0 <= k < n, from amp sin θ, 2 cos θ and 2 cos 8θ (vecops.sines)
+define void @sines(i64* %op, i32* %np, double* %sp, double* %cp, double* %c8p) alwaysinline {
+entry:
+  %oi = load i64, i64* %op
+  %o = inttoptr i64 %oi to double*
+  %n32 = load i32, i32* %np
+  %n = sext i32 %n32 to i64
+  %s = load double, double* %sp
+  %c = load double, double* %cp
+  %c8s = load double, double* %c8p
+  %c8_ = insertelement <8 x double> undef, double %c8s, i32 0
+  %c8 = shufflevector <8 x double> %c8_, <8 x double> undef, <8 x i32> zeroinitializer
+  %t0 = fadd double 0.0, 0.0
+  %t1 = fadd double %s, 0.0
+  %m1 = fmul double %c, %t1
+  %t2 = fsub double %m1, %t0
+  %m2 = fmul double %c, %t2
+  %t3 = fsub double %m2, %t1
+  %m3 = fmul double %c, %t3
+  %t4 = fsub double %m3, %t2
+  %m4 = fmul double %c, %t4
+  %t5 = fsub double %m4, %t3
+  %m5 = fmul double %c, %t5
+  %t6 = fsub double %m5, %t4
+  %m6 = fmul double %c, %t6
+  %t7 = fsub double %m6, %t5
+  %m7 = fmul double %c, %t7
+  %t8 = fsub double %m7, %t6
+  %cur0 = insertelement <8 x double> zeroinitializer, double %t1, i32 0
+  %neg0 = fneg double %t7
+  %prev0 = insertelement <8 x double> zeroinitializer, double %neg0, i32 0
+  %cur1 = insertelement <8 x double> %cur0, double %t2, i32 1
+  %neg1 = fneg double %t6
+  %prev1 = insertelement <8 x double> %prev0, double %neg1, i32 1
+  %cur2 = insertelement <8 x double> %cur1, double %t3, i32 2
+  %neg2 = fneg double %t5
+  %prev2 = insertelement <8 x double> %prev1, double %neg2, i32 2
+  %cur3 = insertelement <8 x double> %cur2, double %t4, i32 3
+  %neg3 = fneg double %t4
+  %prev3 = insertelement <8 x double> %prev2, double %neg3, i32 3
+  %cur4 = insertelement <8 x double> %cur3, double %t5, i32 4
+  %neg4 = fneg double %t3
+  %prev4 = insertelement <8 x double> %prev3, double %neg4, i32 4
+  %cur5 = insertelement <8 x double> %cur4, double %t6, i32 5
+  %neg5 = fneg double %t2
+  %prev5 = insertelement <8 x double> %prev4, double %neg5, i32 5
+  %cur6 = insertelement <8 x double> %cur5, double %t7, i32 6
+  %neg6 = fneg double %t1
+  %prev6 = insertelement <8 x double> %prev5, double %neg6, i32 6
+  %cur7 = insertelement <8 x double> %cur6, double %t8, i32 7
+  br label %loop
+loop:
+  %i = phi i64 [0, %entry], [%inext, %loop]
+  %T = phi <8 x double> [%cur7, %entry], [%Tn, %loop]
+  %P = phi <8 x double> [%prev6, %entry], [%T, %loop]
+  %T_sp = getelementptr double, double* %o, i64 %i
+  %T_sq = bitcast double* %T_sp to <8 x double>*
+  store <8 x double> %T, <8 x double>* %T_sq, align 8
+  %Tm = fmul <8 x double> %c8, %T
+  %Tn = fsub <8 x double> %Tm, %P
   %inext = add nuw nsw i64 %i, 8
   %done = icmp sge i64 %inext, %n
   br i1 %done, label %exit, label %loop
