@@ -40,7 +40,6 @@ BITCODE = Path(__file__).with_name("vecops.bc")  # built from vecops.ll
 _bc = ti.lang.source_builder.SourceBuilder.from_file(str(BITCODE))
 
 
-
 class _TableProducts:
     """vecops' products over the rows of Yᵀ for one table dtype ("f64" or "f32")."""
 
