@@ -45,13 +45,29 @@ def main() -> None:
     text = path.read_text().replace("instances = 64", f"instances = {args.instances}")
     study = parse_study(tomllib.loads(text), path, text)
     runner.run_models = _timed("kernel", runner.run_models)
-    runner.build = _timed("build", runner.build)
+    prefetched = runner._prefetched_builds
+
+    def waited(*args):  # time the main process waits for the build process's chunks
+        it = prefetched(*args)
+        while True:
+            t0 = time.perf_counter()
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+            finally:
+                TIMES["build"] += time.perf_counter() - t0
+            yield item
+
+    runner._prefetched_builds = waited
     threads = runtime.init(None)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         df = runner.run(study, Path(tmp) / "run", chunk_size=args.chunk_size, threads=threads, quiet=True)
         wall = time.perf_counter() - t0
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_child_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    build_cpu = resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime
     rest = wall - TIMES["kernel"] - TIMES["build"]
     lines = [
         "# End-to-end Monte-Carlo benchmark",
@@ -65,11 +81,12 @@ def main() -> None:
         f"| instances (ok) | {len(df)} ({int((df['status'] == 'ok').sum())}) |",
         f"| wall time of the run | {wall:.1f} s |",
         f"| inside kernel launches | {TIMES['kernel']:.1f} s ({100 * TIMES['kernel'] / wall:.0f} %) |",
-        f"| building instances (sampling, fields, profiles, assembly, stable step) | {TIMES['build']:.1f} s "
-        f"({100 * TIMES['build'] / wall:.0f} %) |",
+        f"| waiting for built instances (the first chunk; later ones are built in a second process while "
+        f"the kernel runs) | {TIMES['build']:.1f} s ({100 * TIMES['build'] / wall:.0f} %) |",
+        f"| CPU time of the build process (sampling, fields, profiles, assembly, stable step) | {build_cpu:.1f} s |",
         f"| the rest (Parquet, metrics, bookkeeping; includes the first kernel compile) | {rest:.1f} s "
         f"({100 * rest / wall:.0f} %) |",
-        f"| peak resident memory of the process | {peak_mb:.0f} MB |",
+        f"| peak resident memory: the run's process, the build process | {peak_mb:.0f} MB, {peak_child_mb:.0f} MB |",
         f"| throughput | {len(df) / wall:.1f} instances/s |",
         "",
     ]

@@ -160,7 +160,7 @@ def main(args) -> int:
     )
     print(f"OpenBLAS DGEMM      : {res['dgemm_gflops']:.1f} GFLOP/s "
           f"(kernel at {100 * res['kernel_share_of_dgemm']:.0f} %)")  # fmt: skip
-    print(f"memory (large copy) : {res['copy_gbytes']:.1f} GB/s; the kernel streams Y, Yᵀ at "
+    print(f"memory (large copy) : {res['copy_gbytes']:.1f} GB/s; the kernel streams Yᵀ at "
           f"{res['kernel_gbytes']:.0f} GB/s from L2 ({res['bytes_per_instance_step']} B/step)")  # fmt: skip
     if "reference_instance_steps_per_s" in res:
         ratio = res["instance_steps_per_s"] / res["reference_instance_steps_per_s"]

@@ -12,9 +12,11 @@ Table 2 model over a 7 m run, plus the full-rate histories if requested).
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import shutil
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -110,8 +112,8 @@ def run(study: Study, out: Path, *, chunk_size: int | None = None, threads: int 
     else:
         threads = runtime.init(threads)
         meta = _metadata(study, threads)
-        for c, idx in todo.items():
-            run_chunk(study, idx, out, c, threads, meta)
+        for c, idx, built in _prefetched_builds(study, todo):
+            write_chunk(compute_chunk(study, idx, threads, built), out, c, meta)
             bar.update(len(idx))
     bar.close()
     return results.read_dataset(dataset)
@@ -131,9 +133,34 @@ def run_chunk(study: Study, idx: range, out: Path, c: int, threads: int, meta: d
     write_chunk(compute_chunk(study, idx, threads), out, c, meta)
 
 
-def compute_chunk(study: Study, idx: range, threads: int) -> ChunkTables:
-    """Build and run the instances ``idx`` in one batch (Taichi initialised on this thread)."""
-    built = [build(study, i) for i in idx]
+def build_chunk(study: Study, idx: range) -> list[Built]:
+    return [build(study, i) for i in idx]
+
+
+def _prefetched_builds(study: Study, todo: dict[int, range]):
+    """(c, idx, built) for the chunks to do, in order; chunk c + 1 is built in a second process
+    while the caller runs chunk c's kernel. Building takes about a third of a Monte-Carlo run's
+    CPU time and one core; overlapped with the kernel, the run's wall time is about the sum of
+    the two's CPU time over the cores. A single chunk is built here (no process to start)."""
+    items = list(todo.items())
+    if len(items) < 2:
+        for c, idx in items:
+            yield c, idx, build_chunk(study, idx)
+        return
+    ctx = multiprocessing.get_context("spawn")  # not fork: this process runs Taichi's threads
+    with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+        nxt = pool.submit(build_chunk, study, items[0][1])
+        for k, (c, idx) in enumerate(items):
+            built = nxt.result()
+            if k + 1 < len(items):
+                nxt = pool.submit(build_chunk, study, items[k + 1][1])
+            yield c, idx, built
+
+
+def compute_chunk(study: Study, idx: range, threads: int, built: list[Built] | None = None) -> ChunkTables:
+    """Build (unless given ``built``) and run the instances ``idx`` in one batch (Taichi
+    initialised on this thread)."""
+    built = build_chunk(study, idx) if built is None else built
     ok = [b for b in built if b.model is not None]
     raws = dict(zip((b.instance.index for b in ok), run_models([b.model for b in ok], threads), strict=True))
     rows = [_row(b, raws.get(b.instance.index)) for b in built]

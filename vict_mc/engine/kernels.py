@@ -72,6 +72,10 @@ def run_batch(
     st_addr: ti.u64,  # addresses of st and Y, for the vecops.bc calls (batch.py)
     y_addr: ti.u64,
 ):
+    # one instance per task: a thread takes the next instance when it is free, so instances of
+    # different sizes, or a core shared with other work (the runner's build process), do not
+    # leave a thread idle at the end of the launch
+    ti.loop_config(block_dim=1)
     for b in range(ip.shape[0]):
         N, K, nT = ip[b, L.IP_N], ip[b, L.IP_K], ip[b, L.IP_T]
         Np, Kp = ip[b, L.IP_NP], ip[b, L.IP_KP]
