@@ -133,7 +133,7 @@ def measure(batch: int = 64, threads: int | None = None, steps: int = 2000, rail
         "copy_gbytes": copy_gbytes(),
     }
     out["kernel_share_of_dgemm"] = out["kernel_gflops"] / out["dgemm_gflops"]
-    # floor: the flops at the DGEMM rate (all cores); the Y, Yᵀ stream comes from L2
+    # floor: the flops at the DGEMM rate (all cores); the Yᵀ stream comes from L2
     out["floor_us_per_instance_step"] = 1e6 * flops_per_step(model.N, model.K) / (out["dgemm_gflops"] * 1e9)
     out["achieved_us_per_instance_step"] = 1e6 / inst_steps
     if with_reference:
