@@ -128,12 +128,8 @@ class ChunkTables:
     histories: pd.DataFrame | None
 
 
-def run_chunk(study: Study, idx: range, out: Path, c: int, threads: int, meta: dict) -> None:
-    """Build, run and write one chunk (its part files)."""
-    write_chunk(compute_chunk(study, idx, threads), out, c, meta)
-
-
 def build_chunk(study: Study, idx: range) -> list[Built]:
+    """The instances ``idx`` built (runs in the runner's build process, or here)."""
     return [build(study, i) for i in idx]
 
 
