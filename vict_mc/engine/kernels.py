@@ -128,11 +128,18 @@ def run_batch(
 
 
 @ti.func
+def _addr(base, i, item: ti.template() = 8):
+    """Address of element i of the array at address base (item bytes an element): how the
+    vecops.bc calls take st and Y (they accept local variables only, no ndarray elements)."""
+    return ti.cast(base, ti.i64) + item * ti.cast(i, ti.i64)
+
+
+@ti.func
 def _advance(st: T, o, stride, ca, dt, cx1, cx2, cv1, cv2):
     """One DOF at st[o] (rows X, V, A_even, A_odd, stride apart) from A_(n-1), A_(n-2).
 
-    Returns the new X, V. All loads come before the stores: after a store Taichi reloads the
-    array's pointer for every later access.
+    All loads come before the stores: after a store Taichi reloads the array's pointer for every
+    later access.
     """
     x, v = st[o], st[o + stride]
     a, ap = st[o + (5 - ca) * stride], st[o + ca * stride]
@@ -142,7 +149,6 @@ def _advance(st: T, o, stride, ca, dt, cx1, cx2, cv1, cv2):
     # would make `+=` an atomic (compare-and-swap loop)
     st[o] = x1
     st[o + stride] = v1
-    return ti.Vector([x1, v1])
 
 
 @ti.func
@@ -153,7 +159,7 @@ def _advance_rows(st_addr, o, m, ca, h, cx1, cx2, cv1, cv2):
     Taichi does not see this call write st: the caller stores at the fence (an index Taichi
     cannot analyse) before it reads st again, so no later load is taken from an earlier one.
     """
-    x = ti.cast(st_addr, ti.i64) + 8 * ti.cast(o, ti.i64)
+    x = _addr(st_addr, o)
     m_, ca_, h_ = m, ca, h  # the call takes local variables
     _bc.advance(x, m_, ca_, h_, cx1, cx2, cv1, cv2)
 
@@ -178,22 +184,16 @@ def _contact(vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov, oq, Kp, oyw, 
     s, c, c8 = _wheel_sines(vp, b, n)
     m = Kp
     for j in ti.static(range(4)):
-        row = ti.cast(st_addr, ti.i64) + 8 * ti.cast(oyw + j * Kp, ti.i64)
+        row = _addr(st_addr, oyw + j * Kp)
         sj, cj, c8j = s[j], c[j], c8[j]
         _bc.sines(row, m, sj, cj, c8j)
-    yw = ti.cast(st_addr, ti.i64) + 8 * ti.cast(oyw, ti.i64)
-    q = ti.cast(st_addr, ti.i64) + 8 * ti.cast(oq, ti.i64)
-    z0w, z1w, z2w, z3w = 0.0, 0.0, 0.0, 0.0
+    yw = _addr(st_addr, oyw)
+    q = _addr(st_addr, oq)
+    z0w, z1w, z2w, z3w = 0.0, 0.0, 0.0, 0.0  # the rail under wheels 1-4
     _bc.dot4_f64(yw, q, m, z0w, z1w, z2w, z3w)
+    zrw = ti.Vector([z0w, z1w, z2w, z3w])
     for j in ti.static(range(4)):
-        zrw = z0w
-        if ti.static(j == 1):
-            zrw = z1w
-        elif ti.static(j == 2):
-            zrw = z2w
-        elif ti.static(j == 3):
-            zrw = z3w
-        _hertz(vp, z0, st, win, ip, met, b, n, j, zrw, ov)
+        _hertz(vp, z0, st, win, ip, met, b, n, j, zrw[j], ov)
 
 
 @ti.func
@@ -254,8 +254,8 @@ def _modal_pass(ip: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, o
     the wheels' rows. Taichi does not see these calls write st: each is followed by the fence
     before Taichi reads st (the one after the pass is the caller's).
     """
-    wheels = ti.cast(st_addr, ti.i64) + 8 * ti.cast(oyw, ti.i64)
-    g = ti.cast(st_addr, ti.i64) + 8 * ti.cast(og, ti.i64)
+    wheels = _addr(st_addr, oyw)
+    g = _addr(st_addr, og)
     m, one = Kp, 1
     P0, P1, P2, P3 = met[b, L.MET_P], met[b, L.MET_P + 1], met[b, L.MET_P + 2], met[b, L.MET_P + 3]
     _bc.axpy4_f64(g, wheels, m, one, P0, P1, P2, P3)
@@ -263,9 +263,9 @@ def _modal_pass(ip: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, o
     f32 = ti.static(Y.get_type().element_type == ti.f32)
     item = ti.static(4 if f32 else 8)  # bytes per table entry
     row_bytes = item * ti.cast(Np, ti.i64)
-    rows = ti.cast(y_addr, ti.i64) + item * ti.cast(oy, ti.i64)  # rows k.. of Yᵀ (zero past K)
-    frs = ti.cast(st_addr, ti.i64) + 8 * ti.cast(ofp, ti.i64)
-    rail = ti.cast(st_addr, ti.i64) + 8 * ti.cast(orl + ca * Np, ti.i64)
+    rows = _addr(y_addr, oy, item)  # rows k.. of Yᵀ (zero past K)
+    frs = _addr(st_addr, ofp)
+    rail = _addr(st_addr, orl + ca * Np)
     n_row, first = Np, 1
     # rows k..k+7 of Yᵀ times Frs (the call takes local variables, hence eight names)
     a0, a1, a2, a3, a4, a5, a6, a7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
