@@ -52,13 +52,16 @@ def _addr(a: np.ndarray, i: int = 0) -> int:
     return a.ctypes.data + i * a.itemsize
 
 
-def _products_kernel(ti, dot, axpy, rows):
-    """A kernel that runs dot, axpy (accumulating, then `first`) on 4 or 8 rows of a table (the
-    calls take one local variable per row, hence the two spelled-out cases)."""
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_dot_and_axpy(ti_bc, dtype):
+    """dot4, axpy4 (accumulating and `first`) on four rows of a table, against NumPy."""
+    ti, bc = ti_bc
+    t = "f32" if dtype == np.float32 else "f64"
+    dot, axpy = getattr(bc, f"dot4_{t}"), getattr(bc, f"axpy4_{t}")
 
     @ti.kernel
-    def run4(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, aa: ti.u64, n: ti.i32,
-             s: ti.types.ndarray(dtype=ti.f64, ndim=1)):  # fmt: skip
+    def run(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, aa: ti.u64, n: ti.i32,
+            s: ti.types.ndarray(dtype=ti.f64, ndim=1)):  # fmt: skip
         for _ in range(1):
             y, xp, m, one, zero = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n, 1, 0
             a0, a1 = ti.cast(aa, ti.i64), ti.cast(aa, ti.i64) + 8 * n
@@ -69,74 +72,15 @@ def _products_kernel(ti, dot, axpy, rows):
             axpy(a1, y, m, one, s0, s1, s2, s3)
             out[0], out[1], out[2], out[3] = d0, d1, d2, d3
 
-    @ti.kernel
-    def run8(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, aa: ti.u64, n: ti.i32,
-             s: ti.types.ndarray(dtype=ti.f64, ndim=1)):  # fmt: skip
-        for _ in range(1):
-            y, xp, m, one, zero = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n, 1, 0
-            a0, a1 = ti.cast(aa, ti.i64), ti.cast(aa, ti.i64) + 8 * n
-            d0, d1, d2, d3, d4, d5, d6, d7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-            dot(y, xp, m, d0, d1, d2, d3, d4, d5, d6, d7)
-            s0, s1, s2, s3, s4, s5, s6, s7 = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]
-            axpy(a0, y, m, zero, s0, s1, s2, s3, s4, s5, s6, s7)
-            axpy(a1, y, m, one, s0, s1, s2, s3, s4, s5, s6, s7)
-            out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7] = d0, d1, d2, d3, d4, d5, d6, d7
-
-    return {4: run4, 8: run8}[rows]
-
-
-@pytest.mark.parametrize(("rows", "dtype"), [(4, np.float64), (8, np.float64), (8, np.float32)])
-def test_dot_and_axpy(ti_bc, rows, dtype):
-    """dot{R}, axpy{R} (accumulating and `first`) on rows of a table, against NumPy."""
-    ti, bc = ti_bc
-    t = "f32" if dtype == np.float32 else "f64"
-    run = _products_kernel(ti, getattr(bc, f"dot{rows}_{t}"), getattr(bc, f"axpy{rows}_{t}"), rows)
     rng = np.random.default_rng(1)
-    Y = rng.standard_normal(rows * N).astype(dtype)
-    x, a, s = rng.standard_normal(N), rng.standard_normal((2, N)), rng.standard_normal(rows)
-    out, a0 = np.zeros(rows), a.copy()
+    Y = rng.standard_normal(4 * N).astype(dtype)
+    x, a, s = rng.standard_normal(N), rng.standard_normal((2, N)), rng.standard_normal(4)
+    out, a0 = np.zeros(4), a.copy()
     run(out, _addr(Y), _addr(x), _addr(a), N, s)
-    table = Y.astype(np.float64).reshape(rows, N)
+    table = Y.astype(np.float64).reshape(4, N)
     np.testing.assert_allclose(out, table @ x, rtol=1e-13)
     np.testing.assert_allclose(a[0], a0[0] + s @ table, rtol=1e-13)
     np.testing.assert_allclose(a[1], s @ table, rtol=1e-13)  # first: the row's old values are ignored
-
-
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_dot_axpy_is_axpy_then_dot(ti_bc, dtype):
-    """dot_axpy8 == axpy8 of rows 0-7 and dot8 of rows 8-15, bit for bit (what _modal_pass uses)."""
-    ti, bc = ti_bc
-    t = "f32" if dtype == np.float32 else "f64"
-    fused, dot, axpy = (getattr(bc, f"{f}8_{t}") for f in ("dot_axpy", "dot", "axpy"))
-    rng = np.random.default_rng(3)
-    Y = rng.standard_normal(16 * N).astype(dtype)
-    x, s = rng.standard_normal(N), rng.standard_normal(8)
-    item = Y.itemsize
-
-    @ti.kernel
-    def run(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, aa: ti.u64, n: ti.i32,
-            s: ti.types.ndarray(dtype=ti.f64, ndim=1)):  # fmt: skip
-        for _ in range(1):
-            y, xp, m, zero = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n, 0
-            z = y + 8 * n * item
-            a0, a1 = ti.cast(aa, ti.i64), ti.cast(aa, ti.i64) + 8 * n
-            s0, s1, s2, s3, s4, s5, s6, s7 = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]
-            d0, d1, d2, d3, d4, d5, d6, d7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-            fused(a0, y, m, zero, s0, s1, s2, s3, s4, s5, s6, s7, z, xp, d0, d1, d2, d3, d4, d5, d6, d7)
-            e0, e1, e2, e3, e4, e5, e6, e7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-            axpy(a1, y, m, zero, s0, s1, s2, s3, s4, s5, s6, s7)
-            dot(z, xp, m, e0, e1, e2, e3, e4, e5, e6, e7)
-            out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7] = d0, d1, d2, d3, d4, d5, d6, d7
-            out[8], out[9], out[10], out[11], out[12], out[13], out[14], out[15] = e0, e1, e2, e3, e4, e5, e6, e7
-
-    a = np.tile(rng.standard_normal(N), 2)
-    out = np.zeros(16)
-    run(out, _addr(Y), _addr(x), _addr(a), N, s)
-    assert np.array_equal(a[:N], a[N:])
-    table = Y.astype(np.float64).reshape(16, N)
-    np.testing.assert_allclose(out[:8], table[8:] @ x, rtol=1e-13)
-    # dot8 sums with two accumulators a row, dot_axpy8 with one: equal to rounding, not bits
-    np.testing.assert_allclose(out[:8], out[8:], rtol=1e-14)
 
 
 def test_advance_is_the_kernels_scalar_scheme(ti_bc):

@@ -44,7 +44,7 @@ class _TableProducts:
     """vecops' products over the rows of Yᵀ for one table dtype ("f64" or "f32")."""
 
     def __init__(self, t: str):
-        self.dot8, self.dot_axpy8, self.axpy8 = (getattr(_bc, f"{f}8_{t}") for f in ("dot", "dot_axpy", "axpy"))
+        self.dot4, self.axpy4 = getattr(_bc, f"dot4_{t}"), getattr(_bc, f"axpy4_{t}")
 
 
 _TABLE = {False: _TableProducts("f64"), True: _TableProducts("f32")}  # by "the table is float32"
@@ -244,13 +244,13 @@ def _support(vp: T, st: T, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb
 
 @ti.func
 def _modal_pass(ip: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, oy, orl, oyw, og, st_addr, y_addr):
-    """One pass over Yᵀ, eight modes (rows) at a time: the modal accelerations
+    """One pass over Yᵀ, four modes (rows) at a time: the modal accelerations
     q̈_k = -ω_k² q_k - Σ_i Frs_i Y_k(x_i) + Σ_j P_j Y_k(x_wj), and, while those rows are still in
     L1, the rail's acceleration under the sleepers Σ_k Y_k(x_i) q̈_k (its row A_n).
 
-    The products are vecops.bc's (512-bit vectors; a loop that stores): `dot_axpy8` adds rows
-    k..k+7 times their q̈ into the rail's row and, in the same loop, takes the dot products of
-    rows k+8..k+15 with Frs for the next q̈. The modal contact force Σ_j P_j Yw_j is one axpy4 of
+    The products are vecops.bc's (512-bit vectors; axpy4 is a loop that stores): dot4 of rows
+    k..k+3 with Frs gives their q̈, then axpy4 adds those rows times q̈ into the rail's row. The
+    modal contact force Σ_j P_j Yw_j is one axpy4 of
     the wheels' rows. Taichi does not see these calls write st: each is followed by the fence
     before Taichi reads st (the one after the pass is the caller's).
     """
@@ -263,34 +263,27 @@ def _modal_pass(ip: T, Y: T, st: T, met: T, b, n, K, Np, Kp, ca, oq, ofp, oom, o
     f32 = ti.static(Y.get_type().element_type == ti.f32)
     item = ti.static(4 if f32 else 8)  # bytes per table entry
     row_bytes = item * ti.cast(Np, ti.i64)
-    rows = _addr(y_addr, oy, item)  # rows k.. of Yᵀ (zero past K)
+    rows = _addr(y_addr, oy, item)  # rows k..k+3 of Yᵀ (zero past K)
     frs = _addr(st_addr, ofp)
     rail = _addr(st_addr, orl + ca * Np)
     n_row, first = Np, 1
-    # rows k..k+7 of Yᵀ times Frs (the call takes local variables, hence eight names)
-    a0, a1, a2, a3, a4, a5, a6, a7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    _TABLE[f32].dot8(rows, frs, n_row, a0, a1, a2, a3, a4, a5, a6, a7)
     k = 0
     while k < K:
-        qa = ti.Vector([a0, a1, a2, a3, a4, a5, a6, a7])  # -> q̈ of modes k..k+7 (zero past K)
-        for r in ti.static(range(8)):
+        a0, a1, a2, a3 = 0.0, 0.0, 0.0, 0.0  # the call takes local variables, one per row
+        _TABLE[f32].dot4(rows, frs, n_row, a0, a1, a2, a3)
+        qa = ti.Vector([a0, a1, a2, a3])  # -> q̈ of modes k..k+3 (zero past K)
+        for r in ti.static(range(4)):
             kr = k + r
             if kr < K:
                 qa[r] = -st[oom + kr] * st[oq + kr] - qa[r] + st[og + kr]
                 st[oq + ca * Kp + kr] = qa[r]
             else:
                 qa[r] = 0.0
-        q0, q1, q2, q3, q4, q5, q6, q7 = qa[0], qa[1], qa[2], qa[3], qa[4], qa[5], qa[6], qa[7]
-        if k + 8 < K:
-            nxt = rows + 8 * row_bytes
-            _TABLE[f32].dot_axpy8(
-                rail, rows, n_row, first, q0, q1, q2, q3, q4, q5, q6, q7, nxt, frs, a0, a1, a2, a3, a4, a5, a6, a7
-            )
-            rows = nxt
-        else:
-            _TABLE[f32].axpy8(rail, rows, n_row, first, q0, q1, q2, q3, q4, q5, q6, q7)
+        q0, q1, q2, q3 = qa[0], qa[1], qa[2], qa[3]
+        _TABLE[f32].axpy4(rail, rows, n_row, first, q0, q1, q2, q3)
+        rows += 4 * row_bytes
         first = 0
-        k += 8
+        k += 4
 
 
 @ti.func
