@@ -30,6 +30,7 @@ os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 import taichi as ti
 
 from vict_mc.engine import vecops as v
+from vict_mc.engine.batch import aligned_zeros
 
 N, K = 128, 256
 nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
@@ -174,9 +175,10 @@ def main() -> None:
         if path is not None:
             kernels |= _alternatives(ti.lang.source_builder.SourceBuilder.from_file(str(path)), bc)
         rng = np.random.default_rng(0)
-        Y = rng.random(N * K) - 0.5
+        Y = aligned_zeros(N * K, np.float64)
+        Y[:] = rng.random(N * K) - 0.5
         table = Y.reshape(K, N)
-        st = np.zeros(2 * N + K)
+        st = aligned_zeros(2 * N + K, np.float64)
         f = rng.random(N)
         expect = (-1e-3 * (table @ f)) @ table  # the second row after one pass
         for name, run in kernels.items():

@@ -94,8 +94,8 @@ def _run_launch(models: list[Model], table_dtype: np.dtype) -> list[RawResult]:
 
     ip = np.zeros((B, L.IP_BASE + max(Pm, 1)), dtype=np.int32)
     vp = np.zeros((B, L.VP_LEN))
-    st = np.zeros(st_off[-1])
-    Y = np.zeros(y_off[-1], dtype=table_dtype)
+    st = aligned_zeros(st_off[-1], np.float64)
+    Y = aligned_zeros(y_off[-1], table_dtype)
     z0 = np.zeros((B, 4, Tm + 1))
     Yp = np.zeros((B, max(Pm, 1), Km))
     met = np.zeros((B, L.MET_LEN))
@@ -108,6 +108,7 @@ def _run_launch(models: list[Model], table_dtype: np.dtype) -> list[RawResult]:
     # the kernel's vecops.bc calls take st and Y by address: Taichi passes these contiguous
     # NumPy arrays to the kernel as they are (no copy), so the addresses are the kernel's too
     assert st.flags.c_contiguous and Y.flags.c_contiguous
+    assert st.ctypes.data % L.ALIGN == 0 and Y.ctypes.data % L.ALIGN == 0
     run_batch(ip, vp, st, Y, z0, Yp, hist, win, met, st.ctypes.data, Y.ctypes.data)
     done = st[ip[:, L.IP_FENCE]]
     steps = np.array([m.n_steps for m in models])
@@ -121,6 +122,15 @@ def _run_launch(models: list[Model], table_dtype: np.dtype) -> list[RawResult]:
         c = _channels(m.case.histories.enabled, len(m.probes_x))
         out.append(RawResult(m, t_hist, hist[b, :R, :c].copy(), win[b, :, : m.window_len].copy(), met[b].copy()))
     return out
+
+
+def aligned_zeros(n: int, dtype) -> np.ndarray:
+    """Zeros, n of them, starting at a multiple of layout.ALIGN bytes (NumPy's large arrays
+    start 16 bytes past one, which splits every 512-bit load in vecops.bc across two lines)."""
+    dtype = np.dtype(dtype)
+    buf = np.zeros(n + L.ALIGN // dtype.itemsize, dtype)
+    skip = (-buf.ctypes.data % L.ALIGN) // dtype.itemsize
+    return buf[skip : skip + n]
 
 
 def _pack(m: Model, b, ip, vp, st, Y, z0, Yp, met, hist_on) -> None:

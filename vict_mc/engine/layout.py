@@ -9,6 +9,9 @@ products then need no scalar tail.
 """
 
 PAD = 16  # vecops.bc's dot4 takes 16 doubles a trip (2 x 512 bits); zero padding, no tail
+ALIGN = 64  # bytes: st and Y start on a cache line, and so does every row vecops.bc reads or
+# writes (a 512-bit load that straddles two lines costs two; misaligned, as NumPy's 16-byte
+# aligned arrays are, the pass over Yᵀ took 1.6x as long: benchmarks/modal_pass_micro.py)
 
 
 def padded(n: int) -> int:
@@ -39,7 +42,8 @@ SP_LEN = 9
 # Instance block of st, in order: vehicle 4 x N_VEH, modes 4 x Kp, rail under the sleepers
 # 4 x Np, sleepers 4 x Np, ballast 4 x Np, pad force Np, ballast force Np, ω² Kp, supports
 # SP_LEN x Np, the modes' shapes at the four wheels 4 x Kp, their modal contact force Kp, the
-# fence slot (the last step done).
+# fence slot (the last step done). Every part is a multiple of ALIGN bytes long but the fence,
+# so the block's length is rounded up to one: every row of every instance starts on a line.
 ST_VEH = 10  # vehicle DOF (N_VEH)
 
 
@@ -52,7 +56,8 @@ def st_offsets(Np: int, Kp: int) -> dict[str, int]:
     for name, size in parts:
         out[name] = o
         o += size
-    out["end"] = o
+    line = ALIGN // 8
+    out["end"] = -(-o // line) * line
     return out
 
 
