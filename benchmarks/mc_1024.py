@@ -2,9 +2,9 @@
 
 Run: ``python benchmarks/mc_1024.py [--instances 1024] [--serial-build]``; writes
 reports/mc_benchmark.md. Measures the wall time of ``vict_mc.runner.run``, the time inside the
-kernel launches, the time waiting for built instances (with ``--serial-build``: building them
-here, before each chunk's kernel, as the runner did before it overlapped the two), the build
-process's CPU time, the rest (Parquet, bookkeeping), and the peak resident memory.
+kernel launches, the time building the first chunk and waiting for the build process's later
+ones (with ``--serial-build``: building every chunk here, before its kernel, as the runner did
+before it overlapped the two), the build process's CPU time, the rest (Parquet, bookkeeping), and the peak resident memory.
 """
 
 from __future__ import annotations
@@ -84,8 +84,8 @@ def main() -> None:
         )
     else:
         build_rows[0] = build_rows[0].format(
-            "waiting for built instances (the first chunk; later ones are built in a second process while the "
-            "kernel runs)"
+            "building the first chunk here, and waiting for the build process's later ones (each built while "
+            "the kernel runs the chunk before)"
         )
         build_rows.append(f"| CPU time of the build process (sampling, fields, profiles, assembly, stable step) "
                           f"| {build_cpu:.1f} s |")  # fmt: skip

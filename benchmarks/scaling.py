@@ -42,7 +42,8 @@ def main() -> None:
     ]
     for key in ("dof", "sleepers", "modes", "batch", "threads", "steps", "instance_steps_per_s",
                 "flops_per_instance_step", "bytes_per_instance_step", "kernel_gflops", "kernel_gbytes",
-                "dgemm_gflops", "copy_gbytes", "kernel_share_of_dgemm", "achieved_us_per_instance_step",
+                "dgemm_gflops", "dgemv_gflops_per_core", "copy_gbytes", "kernel_share_of_dgemm", "kernel_over_dgemv",
+                "achieved_us_per_instance_step",
                 "floor_us_per_instance_step", "reference_instance_steps_per_s"):  # fmt: skip
         value = head[key]
         lines.append(f"| `{key}` | {value:.4g} |" if isinstance(value, float) else f"| `{key}` | {value} |")

@@ -55,3 +55,20 @@ def test_kernel_reads_back_what_it_wrote():
     assert raw.met[L.MET_FMAX] == pytest.approx(raw.hist[1:, :4].max(), rel=0, abs=0)
     assert raw.met[L.MET_FMIN] == pytest.approx(min(raw.hist[1:, :4].min(), raw.hist[0, :4].min()))
     assert runtime.config()["cache_loop_invariant_global_vars"] is False
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_kernel_rows_start_on_a_cache_line(dtype):
+    """st and Y start on a line, and so does every part of every instance's block of st (a
+    512-bit load across two lines costs two: reports/performance.md)."""
+    from vict_mc.engine import layout as L
+    from vict_mc.engine.batch import aligned_zeros
+
+    for n in (1, 7, 1000, 100_003):
+        a = aligned_zeros(n, dtype)
+        assert a.ctypes.data % L.ALIGN == 0 and a.shape == (n,) and a.dtype == dtype and not a.any()
+    line = L.ALIGN // 8
+    for Np, Kp in ((L.PAD, L.PAD), (128, 256), (L.padded(45), L.padded(90))):
+        offsets = L.st_offsets(Np, Kp)
+        assert all(o % line == 0 for name, o in offsets.items() if name != "fence"), offsets
+        assert offsets["end"] > offsets["fence"]

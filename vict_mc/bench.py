@@ -2,8 +2,9 @@
 
 Prints, from one run: instance-steps per second of the Taichi batch kernel on a representative
 model (Table 2 track and C62A car, about 500 DOF), the kernel's achieved GFLOP/s (flops counted
-by :func:`flops_per_step`), OpenBLAS DGEMM GFLOP/s and the large-copy memory bandwidth
-measured in the same process, and the SciPy reference's throughput on one instance.
+by :func:`flops_per_step`), OpenBLAS DGEMM GFLOP/s, OpenBLAS on the step's two matrix-vector
+products alone (DGEMV, one core) and the large-copy memory bandwidth measured in the same
+process, and the SciPy reference's throughput on one instance.
 
 Flop count (per instance and step; N sleepers, K modes), counted from the kernel's loops:
 the modal force from the pad forces, Yᵀ F, 2NK; the rail acceleration under the sleepers,
@@ -85,6 +86,34 @@ def dgemm_gflops(n: int = 2000, repeat: int = 5) -> float:
     return 2 * n**3 / best / 1e9
 
 
+def dgemv_gflops(N: int, K: int, calls: int = 2000, repeat: int = 5) -> float:
+    """OpenBLAS (NumPy) on the kernel's two products, Yᵀ F then Y q̈, with a K x N table
+    that stays in L2, on one core [GFLOP/s]: the yardstick for matrix-vector work, which loads
+    each table entry for one multiply-add where DGEMM reuses it from registers. One NumPy call
+    does ``calls`` products of the same table (a zero batch stride), so Python's overhead is
+    outside the loop."""
+    from numpy.lib.stride_tricks import as_strided
+    from threadpoolctl import threadpool_limits
+
+    rng = np.random.default_rng(0)
+    Yt = rng.random((K, N))
+
+    def batched(a: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+        x = rng.random(n)
+        return (as_strided(a, (calls, *a.shape), (0, *a.strides)),
+                as_strided(x, (calls, n, 1), (0, x.strides[0], 0)))  # fmt: skip
+
+    pairs = [batched(Yt, N), batched(Yt.T, K)]  # Yᵀ F, then Y q̈ (the transpose, not a copy)
+    times = []
+    with threadpool_limits(1):
+        for _ in range(repeat + 1):  # the first round (cache warm-up) is dropped below
+            t0 = time.perf_counter()
+            for a, x in pairs:
+                np.matmul(a, x)
+            times.append(time.perf_counter() - t0)
+    return 4 * N * K * calls / min(times[1:]) / 1e9
+
+
 def copy_gbytes(n_bytes: int = 1 << 28, repeat: int = 5) -> float:
     """Large-copy memory bandwidth (NumPy, one thread), bytes read + written [GB/s]."""
     a = np.ones(n_bytes // 8)
@@ -130,9 +159,11 @@ def measure(batch: int = 64, threads: int | None = None, steps: int = 2000, rail
         "kernel_gflops": inst_steps * flops_per_step(model.N, model.K) / 1e9,
         "kernel_gbytes": inst_steps * nbytes / 1e9,
         "dgemm_gflops": dgemm_gflops(),
+        "dgemv_gflops_per_core": dgemv_gflops(model.N, model.K),
         "copy_gbytes": copy_gbytes(),
     }
     out["kernel_share_of_dgemm"] = out["kernel_gflops"] / out["dgemm_gflops"]
+    out["kernel_over_dgemv"] = out["kernel_gflops"] / (threads * out["dgemv_gflops_per_core"])
     # floor: the flops at the DGEMM rate (all cores); the Yᵀ stream comes from L2
     out["floor_us_per_instance_step"] = 1e6 * flops_per_step(model.N, model.K) / (out["dgemm_gflops"] * 1e9)
     out["achieved_us_per_instance_step"] = 1e6 / inst_steps
@@ -160,6 +191,8 @@ def main(args) -> int:
     )
     print(f"OpenBLAS DGEMM      : {res['dgemm_gflops']:.1f} GFLOP/s "
           f"(kernel at {100 * res['kernel_share_of_dgemm']:.0f} %)")  # fmt: skip
+    print(f"OpenBLAS DGEMV      : {res['dgemv_gflops_per_core']:.1f} GFLOP/s a core on the kernel's two products "
+          f"(kernel at {res['kernel_over_dgemv']:.2f}x that on {res['threads']} cores)")  # fmt: skip
     print(f"memory (large copy) : {res['copy_gbytes']:.1f} GB/s; the kernel streams Yᵀ at "
           f"{res['kernel_gbytes']:.0f} GB/s from L2 ({res['bytes_per_instance_step']} B/step)")  # fmt: skip
     if "reference_instance_steps_per_s" in res:

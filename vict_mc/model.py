@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 from threadpoolctl import ThreadpoolController
 
 from . import irregularity as irr
@@ -241,9 +242,10 @@ def stable_step(M: np.ndarray, C: np.ndarray, K: np.ndarray, psi: float = 0.5, p
     it against the spectral radius of the amplification matrix.
     """
     a, b, Ks, Cs = _stability_pencil(M, C, K, psi, phi)
+    work = np.empty(Ks.shape, order="F")
 
     def definite(dt: float) -> bool:
-        return _definite(a, b, Ks, Cs, dt)
+        return _definite(a, b, Ks, Cs, dt, work)
 
     # an upper bracket: the largest diagonal entry is a lower bound of the largest eigenvalue
     hi = 1.0 / math.sqrt(max(a * np.max(np.diag(Ks)), b * b * np.max(np.diag(Cs)) ** 2, 1e-300))
@@ -270,15 +272,20 @@ def _stability_pencil(M, C, K, psi: float, phi: float):
     return psi - phi / 2, 0.5 + phi, Mh[:, None] * K * Mh, Mh[:, None] * C * Mh
 
 
-def _definite(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, dt: float) -> bool:
-    A = -(a * dt * dt) * Ks
+def _definite(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, dt: float, work: np.ndarray | None = None) -> bool:
+    """Whether I - a dt² Ks - b dt Cs is positive definite: its Cholesky factorisation succeeds.
+
+    LAPACK's dpotrf in place in ``work`` (Fortran order, reused by the bisection): half the time
+    of ``np.linalg.cholesky``, which copies and raises. Half of a Monte-Carlo instance's build is
+    this factorisation.
+    """
+    n = len(Ks)
+    A = np.empty((n, n), order="F") if work is None else work
+    np.multiply(Ks, -(a * dt * dt), out=A)
     A -= (b * dt) * Cs
-    A[np.diag_indices_from(A)] += 1.0
-    try:
-        np.linalg.cholesky(A)
-        return True
-    except np.linalg.LinAlgError:
-        return False
+    A.ravel(order="K")[:: n + 1] += 1.0  # the diagonal (a view: A is contiguous)
+    _, info = lapack.dpotrf(A, lower=1, clean=0, overwrite_a=1)
+    return info == 0
 
 
 def amplification_matrix(M, C, K, dt: float, psi: float = 0.5, phi: float = 0.5) -> np.ndarray:

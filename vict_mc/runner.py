@@ -137,7 +137,8 @@ def _prefetched_builds(study: Study, todo: dict[int, range]):
     """(c, idx, built) for the chunks to do, in order; chunk c + 1 is built in a second process
     while the caller runs chunk c's kernel. Building takes about a third of a Monte-Carlo run's
     CPU time and one core; overlapped with the kernel, the run's wall time is about the sum of
-    the two's CPU time over the cores. A single chunk is built here (no process to start)."""
+    the two's CPU time over the cores. The first chunk is built here, while that process starts
+    (a second or so of imports) and builds the second one."""
     items = list(todo.items())
     if len(items) < 2:
         for c, idx in items:
@@ -145,12 +146,14 @@ def _prefetched_builds(study: Study, todo: dict[int, range]):
         return
     ctx = multiprocessing.get_context("spawn")  # not fork: this process runs Taichi's threads
     with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
-        nxt = pool.submit(build_chunk, study, items[0][1])
-        for k, (c, idx) in enumerate(items):
+        nxt = pool.submit(build_chunk, study, items[1][1])
+        c, idx = items[0]
+        yield c, idx, build_chunk(study, idx)
+        for k in range(1, len(items)):
             built = nxt.result()
             if k + 1 < len(items):
                 nxt = pool.submit(build_chunk, study, items[k + 1][1])
-            yield c, idx, built
+            yield items[k][0], items[k][1], built
 
 
 def compute_chunk(study: Study, idx: range, threads: int, built: list[Built] | None = None) -> ChunkTables:
