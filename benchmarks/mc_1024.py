@@ -4,7 +4,8 @@ Run: ``python benchmarks/mc_1024.py [--instances 1024] [--serial-build]``; write
 reports/mc_benchmark.md. Measures the wall time of ``vict_mc.runner.run``, the time inside the
 kernel launches, the time building the first chunk and waiting for the build process's later
 ones (with ``--serial-build``: building every chunk here, before its kernel, as the runner did
-before it overlapped the two), the build process's CPU time, the rest (Parquet, bookkeeping), and the peak resident memory.
+before it overlapped the two), the build process's CPU time, the rest (Parquet, bookkeeping),
+and the peak resident memory.
 """
 
 from __future__ import annotations
