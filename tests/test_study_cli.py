@@ -1,5 +1,6 @@
 """Study files and the command line: what runs, and what bad input gets."""
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -134,3 +135,20 @@ def test_python_dash_m_and_validate(tmp_path):
     )
     assert res.returncode == 0, res.stderr
     assert "instances 1" in res.stdout and "dt" in res.stdout
+
+
+def test_bench_json_is_one_json_object_with_consistent_keys():
+    """``vict-mc bench --json`` output is parsed by scripts: no Taichi banner on stdout."""
+    res = subprocess.run(
+        [sys.executable, "-m", "vict_mc", "bench", "--json", "--batch", "2", "--steps", "20"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)  # the whole of stdout
+    rate, flops = out["instance_steps_per_s"], out["flops_per_instance_step"]
+    assert rate > 0 and out["batch"] == 2 and out["steps"] == 20
+    assert out["kernel_gflops"] == pytest.approx(rate * flops / 1e9, rel=1e-12)
+    assert out["kernel_share_of_dgemm"] == pytest.approx(out["kernel_gflops"] / out["dgemm_gflops"], rel=1e-12)
+    assert out["achieved_us_per_instance_step"] == pytest.approx(1e6 / rate, rel=1e-12)

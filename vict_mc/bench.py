@@ -172,13 +172,19 @@ def measure(batch: int = 64, threads: int | None = None, steps: int = 2000, rail
     return out
 
 
-def main(args) -> int:
+def measure_all(args) -> dict:
+    """What ``vict-mc bench`` measures for its parsed arguments (``--compare`` included)."""
     model = representative_model(steps=args.steps, mode_table=args.mode_table)
     res = measure(batch=args.batch, threads=args.threads, with_reference=not args.compare, model=model)
     if args.compare:
-        from .bench_compare import compare, print_comparison
+        from .bench_compare import compare
 
         res = compare(res, model)
+    return res
+
+
+def main(args) -> int:
+    res = measure_all(args)
     if args.json:
         print(json.dumps(res))
         return 0
@@ -200,5 +206,7 @@ def main(args) -> int:
         print(f"SciPy reference     : {res['reference_instance_steps_per_s']:.3e} instance-steps/s "
               f"(batch kernel {ratio:.0f}x)")  # fmt: skip
     if args.compare:
+        from .bench_compare import print_comparison
+
         print_comparison(res)
     return 0

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -140,9 +143,20 @@ def _report(args) -> int:
 
 
 def _bench(args) -> int:
-    from .bench import main as bench_main
+    if not args.json:
+        from .bench import main as bench_main
 
-    return bench_main(args)
+        return bench_main(args)
+    # stdout carries one JSON object: no Taichi banner on import, and ti.init's line to stderr.
+    # TI_ENABLE_PYBUF=0: Taichi would otherwise see the replaced stdout and wrap every launch.
+    os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
+    os.environ.setdefault("TI_ENABLE_PYBUF", "0")
+    from .bench import measure_all
+
+    with contextlib.redirect_stdout(sys.stderr):
+        res = measure_all(args)
+    print(json.dumps(res))
+    return 0
 
 
 _COMMANDS = {
