@@ -6,6 +6,7 @@ from conftest import make_case
 
 from vict_mc.engine import runtime
 from vict_mc.engine.batch import run_models
+from vict_mc.engine.layout import padded
 from vict_mc.irregularity import Corrugation, DippedJoint, StepJoint, WheelFlat
 from vict_mc.model import assemble
 from vict_mc.params import Solver
@@ -32,6 +33,7 @@ def _same(a, b):
 def test_results_do_not_depend_on_batch_or_threads():
     models = _mixed_models()
     assert len({(m.N, m.K, m.n_steps) for m in models}) == len(models)  # really mixed
+    assert len({(padded(m.N), padded(m.K)) for m in models}) > 1  # more than one launch (and kernel)
     runtime.init(2)
     together = run_models(models, threads=2)
     alone = run_models([models[0]], threads=2)[0]
