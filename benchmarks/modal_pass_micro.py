@@ -5,12 +5,17 @@ Run: ``python benchmarks/modal_pass_micro.py [--rounds 100]`` (under a minute). 
 takes, block by block, the dot products of the rows with a force row and adds the rows times a
 scalar per row into a second row (the modal force, then the rail's acceleration). Variants:
 
-* ``4 rows, dot then axpy``: the kernel's way, vecops' dot4 then axpy4 per block;
+* ``4 rows, pipelined``: the kernel's way since the fourth session, vecops' dot_axpy4 (this
+  block's axpy and the next block's dot products in one loop, so neither waits on the other's
+  latency);
+* ``4 rows, dot then axpy``: vecops' dot4 then axpy4 per block (the kernel's way before);
 * with ``llvm-as`` 14 on the PATH, alternatives generated here into a temporary bitcode file:
-  8 rows a block; "pipelined" (``dot_axpy``: this block's axpy and the next block's dot
-  products in one loop, so neither waits on the other's latency), with 4 and 8 rows; and the
-  kernel's primitives with 256-bit vectors (what LLVM's vectoriser chooses inside a Taichi
+  8 rows a block, separate and pipelined (one accumulator a row in its dot products); and the
+  4-row primitives with 256-bit vectors (what LLVM's vectoriser chooses inside a Taichi
   kernel) instead of 512.
+
+The row length is a compile-time constant here, as it is in the kernel (its padded sizes are
+template arguments).
 
 The variants run round-robin and the best of the rounds is kept, so a shared, noisy machine
 loads them alike. Quoted in reports/performance.md.
@@ -72,7 +77,7 @@ def _narrow(text: str) -> str:
 def _extra_bitcode(tmp: Path) -> Path | None:
     if shutil.which("llvm-as") is None:
         return None
-    text = v.HEADER + v.dot("f64", 8) + v.axpy("f64", 8) + dot_axpy(4) + dot_axpy(8)
+    text = v.HEADER + v.dot("f64", 8) + v.axpy("f64", 8) + dot_axpy(8)
     ll, bc = tmp / "extra.ll", tmp / "extra.bc"
     ll.write_text(_narrow(text))
     subprocess.run(["llvm-as", str(ll), "-o", str(bc)], check=True)
@@ -98,23 +103,7 @@ def _separate4(dot, axpy):
     return run
 
 
-def _alternatives(ex, bc) -> dict:
-    @ti.kernel
-    def separate8(st: nd1, reps: ti.i32, ya: ti.u64, sa: ti.u64):
-        for _ in range(1):
-            for _r in range(reps):
-                n, f, a = N, ti.cast(sa, ti.i64), ti.cast(sa, ti.i64) + 8 * N
-                first = 1
-                for k in range(K // 8):
-                    rows = ti.cast(ya, ti.i64) + 8 * 8 * N * k
-                    a0, a1, a2, a3, a4, a5, a6, a7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-                    ex.dot8_f64(rows, f, n, a0, a1, a2, a3, a4, a5, a6, a7)
-                    q0, q1, q2, q3 = -1e-3 * a0, -1e-3 * a1, -1e-3 * a2, -1e-3 * a3
-                    q4, q5, q6, q7 = -1e-3 * a4, -1e-3 * a5, -1e-3 * a6, -1e-3 * a7
-                    st[2 * N + 8 * k] = q0
-                    ex.axpy8_f64(a, rows, n, first, q0, q1, q2, q3, q4, q5, q6, q7)
-                    first = 0
-
+def _pipelined4(bc):
     @ti.kernel
     def pipelined4(st: nd1, reps: ti.i32, ya: ti.u64, sa: ti.u64):
         for _ in range(1):
@@ -129,10 +118,30 @@ def _alternatives(ex, bc) -> dict:
                     st[2 * N + 4 * k] = q0
                     if k + 1 < K // 4:
                         nxt = rows + 8 * 4 * N
-                        ex.dot_axpy4_f64(a, rows, n, first, q0, q1, q2, q3, nxt, f, a0, a1, a2, a3)
+                        bc.dot_axpy4_f64(a, rows, n, first, q0, q1, q2, q3, nxt, f, a0, a1, a2, a3)
                         rows = nxt
                     else:
                         bc.axpy4_f64(a, rows, n, first, q0, q1, q2, q3)
+                    first = 0
+
+    return pipelined4
+
+
+def _alternatives(ex) -> dict:
+    @ti.kernel
+    def separate8(st: nd1, reps: ti.i32, ya: ti.u64, sa: ti.u64):
+        for _ in range(1):
+            for _r in range(reps):
+                n, f, a = N, ti.cast(sa, ti.i64), ti.cast(sa, ti.i64) + 8 * N
+                first = 1
+                for k in range(K // 8):
+                    rows = ti.cast(ya, ti.i64) + 8 * 8 * N * k
+                    a0, a1, a2, a3, a4, a5, a6, a7 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+                    ex.dot8_f64(rows, f, n, a0, a1, a2, a3, a4, a5, a6, a7)
+                    q0, q1, q2, q3 = -1e-3 * a0, -1e-3 * a1, -1e-3 * a2, -1e-3 * a3
+                    q4, q5, q6, q7 = -1e-3 * a4, -1e-3 * a5, -1e-3 * a6, -1e-3 * a7
+                    st[2 * N + 8 * k] = q0
+                    ex.axpy8_f64(a, rows, n, first, q0, q1, q2, q3, q4, q5, q6, q7)
                     first = 0
 
     @ti.kernel
@@ -157,7 +166,7 @@ def _alternatives(ex, bc) -> dict:
                         ex.axpy8_f64(a, rows, n, first, q0, q1, q2, q3, q4, q5, q6, q7)
                     first = 0
 
-    return {"8 rows, dot then axpy": separate8, "4 rows, pipelined": pipelined4, "8 rows, pipelined": pipelined8,
+    return {"8 rows, dot then axpy": separate8, "8 rows, pipelined": pipelined8,
             "4 rows, dot then axpy, 256-bit vectors": _separate4(ex.dot4_f64_256, ex.axpy4_f64_256)}  # fmt: skip
 
 
@@ -170,10 +179,13 @@ def main() -> None:
             make_cpu_multithreading_loop=False, cache_loop_invariant_global_vars=False, log_level=ti.WARN)  # fmt: skip
     bc = ti.lang.source_builder.SourceBuilder.from_file(str(v.BC))
     with tempfile.TemporaryDirectory() as tmp:
-        kernels = {"4 rows, dot then axpy (the kernel)": _separate4(bc.dot4_f64, bc.axpy4_f64)}
+        kernels = {
+            "4 rows, pipelined (the kernel)": _pipelined4(bc),
+            "4 rows, dot then axpy": _separate4(bc.dot4_f64, bc.axpy4_f64),
+        }
         path = _extra_bitcode(Path(tmp))
         if path is not None:
-            kernels |= _alternatives(ti.lang.source_builder.SourceBuilder.from_file(str(path)), bc)
+            kernels |= _alternatives(ti.lang.source_builder.SourceBuilder.from_file(str(path)))
         rng = np.random.default_rng(0)
         Y = aligned_zeros(N * K, np.float64)
         Y[:] = rng.random(N * K) - 0.5

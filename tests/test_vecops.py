@@ -83,6 +83,42 @@ def test_dot_and_axpy(ti_bc, dtype):
     np.testing.assert_allclose(a[1], s @ table, rtol=1e-13)  # first: the row's old values are ignored
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_dot_axpy_is_axpy_then_dot_bit_for_bit(ti_bc, dtype):
+    """dot_axpy4 (the pass's pipelined step) == axpy4 of rows y, then dot4 of rows z, exactly."""
+    ti, bc = ti_bc
+    t = "f32" if dtype == np.float32 else "f64"
+    dot, axpy, both = (getattr(bc, f"{p}4_{t}") for p in ("dot", "axpy", "dot_axpy"))
+
+    @ti.kernel
+    def run(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, aa: ti.u64, n: ti.i32,
+            s: ti.types.ndarray(dtype=ti.f64, ndim=1), first: ti.i32):  # fmt: skip
+        for _ in range(1):
+            y, xp, m, f = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n, first
+            z = y + (4 if ti.static(t == "f32") else 8) * 4 * n
+            a0, a1 = ti.cast(aa, ti.i64), ti.cast(aa, ti.i64) + 8 * n
+            s0, s1, s2, s3 = s[0], s[1], s[2], s[3]
+            d0, d1, d2, d3 = 0.0, 0.0, 0.0, 0.0
+            axpy(a0, y, m, f, s0, s1, s2, s3)
+            dot(z, xp, m, d0, d1, d2, d3)
+            e0, e1, e2, e3 = 0.0, 0.0, 0.0, 0.0
+            both(a1, y, m, f, s0, s1, s2, s3, z, xp, e0, e1, e2, e3)
+            out[0], out[1], out[2], out[3] = d0, d1, d2, d3
+            out[4], out[5], out[6], out[7] = e0, e1, e2, e3
+
+    rng = np.random.default_rng(5)
+    Y = rng.standard_normal(8 * N).astype(dtype)  # rows y (4), then rows z (4)
+    x, s = rng.standard_normal(N), rng.standard_normal(4)
+    for first in (0, 1):
+        a, out = np.repeat(rng.standard_normal((1, N)), 2, axis=0), np.zeros(8)
+        a0 = a[0].copy()
+        run(out, _addr(Y), _addr(x), _addr(a), N, s, first)
+        assert np.array_equal(a[0], a[1]) and np.array_equal(out[:4], out[4:])
+        table = Y.astype(np.float64).reshape(8, N)
+        np.testing.assert_allclose(out[4:], table[4:] @ x, rtol=1e-13)
+        np.testing.assert_allclose(a[1], (0 if first else a0) + s @ table[:4], rtol=1e-13)
+
+
 def test_advance_is_the_kernels_scalar_scheme(ti_bc):
     """advance == kernels._advance bit for bit, on both rows of A_n (ca = 2, 3)."""
     ti, bc = ti_bc

@@ -38,38 +38,38 @@ loop:
   %x1_p = getelementptr double, double* %x, i64 %i2
   %x1_q = bitcast double* %x1_p to <8 x double>*
   %x1 = load <8 x double>, <8 x double>* %x1_q, align 8
-  %v0_0_p = getelementptr double, double* %y0, i64 %i
-  %v0_0_q = bitcast double* %v0_0_p to <8 x double>*
-  %v0_0 = load <8 x double>, <8 x double>* %v0_0_q, align 8
-  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0_0, <8 x double> %x0, <8 x double> %s0_0)
-  %v0_1_p = getelementptr double, double* %y0, i64 %i2
-  %v0_1_q = bitcast double* %v0_1_p to <8 x double>*
-  %v0_1 = load <8 x double>, <8 x double>* %v0_1_q, align 8
-  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0_1, <8 x double> %x1, <8 x double> %s0_1)
-  %v1_0_p = getelementptr double, double* %y1, i64 %i
-  %v1_0_q = bitcast double* %v1_0_p to <8 x double>*
-  %v1_0 = load <8 x double>, <8 x double>* %v1_0_q, align 8
-  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1_0, <8 x double> %x0, <8 x double> %s1_0)
-  %v1_1_p = getelementptr double, double* %y1, i64 %i2
-  %v1_1_q = bitcast double* %v1_1_p to <8 x double>*
-  %v1_1 = load <8 x double>, <8 x double>* %v1_1_q, align 8
-  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1_1, <8 x double> %x1, <8 x double> %s1_1)
-  %v2_0_p = getelementptr double, double* %y2, i64 %i
-  %v2_0_q = bitcast double* %v2_0_p to <8 x double>*
-  %v2_0 = load <8 x double>, <8 x double>* %v2_0_q, align 8
-  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2_0, <8 x double> %x0, <8 x double> %s2_0)
-  %v2_1_p = getelementptr double, double* %y2, i64 %i2
-  %v2_1_q = bitcast double* %v2_1_p to <8 x double>*
-  %v2_1 = load <8 x double>, <8 x double>* %v2_1_q, align 8
-  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2_1, <8 x double> %x1, <8 x double> %s2_1)
-  %v3_0_p = getelementptr double, double* %y3, i64 %i
-  %v3_0_q = bitcast double* %v3_0_p to <8 x double>*
-  %v3_0 = load <8 x double>, <8 x double>* %v3_0_q, align 8
-  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3_0, <8 x double> %x0, <8 x double> %s3_0)
-  %v3_1_p = getelementptr double, double* %y3, i64 %i2
-  %v3_1_q = bitcast double* %v3_1_p to <8 x double>*
-  %v3_1 = load <8 x double>, <8 x double>* %v3_1_q, align 8
-  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %w0_0_p = getelementptr double, double* %y0, i64 %i
+  %w0_0_q = bitcast double* %w0_0_p to <8 x double>*
+  %w0_0 = load <8 x double>, <8 x double>* %w0_0_q, align 8
+  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
+  %w0_1_p = getelementptr double, double* %y0, i64 %i2
+  %w0_1_q = bitcast double* %w0_1_p to <8 x double>*
+  %w0_1 = load <8 x double>, <8 x double>* %w0_1_q, align 8
+  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
+  %w1_0_p = getelementptr double, double* %y1, i64 %i
+  %w1_0_q = bitcast double* %w1_0_p to <8 x double>*
+  %w1_0 = load <8 x double>, <8 x double>* %w1_0_q, align 8
+  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
+  %w1_1_p = getelementptr double, double* %y1, i64 %i2
+  %w1_1_q = bitcast double* %w1_1_p to <8 x double>*
+  %w1_1 = load <8 x double>, <8 x double>* %w1_1_q, align 8
+  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
+  %w2_0_p = getelementptr double, double* %y2, i64 %i
+  %w2_0_q = bitcast double* %w2_0_p to <8 x double>*
+  %w2_0 = load <8 x double>, <8 x double>* %w2_0_q, align 8
+  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
+  %w2_1_p = getelementptr double, double* %y2, i64 %i2
+  %w2_1_q = bitcast double* %w2_1_p to <8 x double>*
+  %w2_1 = load <8 x double>, <8 x double>* %w2_1_q, align 8
+  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
+  %w3_0_p = getelementptr double, double* %y3, i64 %i
+  %w3_0_q = bitcast double* %w3_0_p to <8 x double>*
+  %w3_0 = load <8 x double>, <8 x double>* %w3_0_q, align 8
+  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
+  %w3_1_p = getelementptr double, double* %y3, i64 %i2
+  %w3_1_q = bitcast double* %w3_1_p to <8 x double>*
+  %w3_1 = load <8 x double>, <8 x double>* %w3_1_q, align 8
+  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
   %inext = add nuw nsw i64 %i, 16
   %done = icmp sge i64 %inext, %n
   br i1 %done, label %exit, label %loop
@@ -150,6 +150,157 @@ exit:
   ret void
 }
 
+; a[i] = (first ? 0 : a[i]) + sum_r y[r n + i] s_r and out_r = sum_i z[r n + i] x[i], 0 <= r < 4:
+; axpy4_f64 and dot4_f64 in one loop
+define void @dot_axpy4_f64(i64* %ap, i64* %yp, i32* %np, i32* %firstp, double* %b0p, double* %b1p, double* %b2p, double* %b3p, i64* %zp, i64* %xp, double* %o0p, double* %o1p, double* %o2p, double* %o3p) alwaysinline {
+entry:
+  %ai = load i64, i64* %ap
+  %a = inttoptr i64 %ai to double*
+  %yi = load i64, i64* %yp
+  %y = inttoptr i64 %yi to double*
+  %zi = load i64, i64* %zp
+  %z = inttoptr i64 %zi to double*
+  %xi = load i64, i64* %xp
+  %x = inttoptr i64 %xi to double*
+  %n32 = load i32, i32* %np
+  %n = sext i32 %n32 to i64
+  %y0 = getelementptr double, double* %y, i64 0
+  %y1 = getelementptr double, double* %y0, i64 %n
+  %y2 = getelementptr double, double* %y1, i64 %n
+  %y3 = getelementptr double, double* %y2, i64 %n
+  %z0 = getelementptr double, double* %z, i64 0
+  %z1 = getelementptr double, double* %z0, i64 %n
+  %z2 = getelementptr double, double* %z1, i64 %n
+  %z3 = getelementptr double, double* %z2, i64 %n
+  %f = load i32, i32* %firstp
+  %first = icmp ne i32 %f, 0
+  %b0s = load double, double* %b0p
+  %b0_ = insertelement <8 x double> undef, double %b0s, i32 0
+  %b0 = shufflevector <8 x double> %b0_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b1s = load double, double* %b1p
+  %b1_ = insertelement <8 x double> undef, double %b1s, i32 0
+  %b1 = shufflevector <8 x double> %b1_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b2s = load double, double* %b2p
+  %b2_ = insertelement <8 x double> undef, double %b2s, i32 0
+  %b2 = shufflevector <8 x double> %b2_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b3s = load double, double* %b3p
+  %b3_ = insertelement <8 x double> undef, double %b3s, i32 0
+  %b3 = shufflevector <8 x double> %b3_, <8 x double> undef, <8 x i32> zeroinitializer
+  br label %loop
+loop:
+  %i = phi i64 [0, %entry], [%inext, %loop]
+  %s0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
+  %s0_1 = phi <8 x double> [zeroinitializer, %entry], [%t0_1, %loop]
+  %s1_0 = phi <8 x double> [zeroinitializer, %entry], [%t1_0, %loop]
+  %s1_1 = phi <8 x double> [zeroinitializer, %entry], [%t1_1, %loop]
+  %s2_0 = phi <8 x double> [zeroinitializer, %entry], [%t2_0, %loop]
+  %s2_1 = phi <8 x double> [zeroinitializer, %entry], [%t2_1, %loop]
+  %s3_0 = phi <8 x double> [zeroinitializer, %entry], [%t3_0, %loop]
+  %s3_1 = phi <8 x double> [zeroinitializer, %entry], [%t3_1, %loop]
+  %i2 = add i64 %i, 8
+  %x0_p = getelementptr double, double* %x, i64 %i
+  %x0_q = bitcast double* %x0_p to <8 x double>*
+  %x0 = load <8 x double>, <8 x double>* %x0_q, align 8
+  %x1_p = getelementptr double, double* %x, i64 %i2
+  %x1_q = bitcast double* %x1_p to <8 x double>*
+  %x1 = load <8 x double>, <8 x double>* %x1_q, align 8
+  %w0_0_p = getelementptr double, double* %z0, i64 %i
+  %w0_0_q = bitcast double* %w0_0_p to <8 x double>*
+  %w0_0 = load <8 x double>, <8 x double>* %w0_0_q, align 8
+  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
+  %w0_1_p = getelementptr double, double* %z0, i64 %i2
+  %w0_1_q = bitcast double* %w0_1_p to <8 x double>*
+  %w0_1 = load <8 x double>, <8 x double>* %w0_1_q, align 8
+  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
+  %w1_0_p = getelementptr double, double* %z1, i64 %i
+  %w1_0_q = bitcast double* %w1_0_p to <8 x double>*
+  %w1_0 = load <8 x double>, <8 x double>* %w1_0_q, align 8
+  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
+  %w1_1_p = getelementptr double, double* %z1, i64 %i2
+  %w1_1_q = bitcast double* %w1_1_p to <8 x double>*
+  %w1_1 = load <8 x double>, <8 x double>* %w1_1_q, align 8
+  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
+  %w2_0_p = getelementptr double, double* %z2, i64 %i
+  %w2_0_q = bitcast double* %w2_0_p to <8 x double>*
+  %w2_0 = load <8 x double>, <8 x double>* %w2_0_q, align 8
+  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
+  %w2_1_p = getelementptr double, double* %z2, i64 %i2
+  %w2_1_q = bitcast double* %w2_1_p to <8 x double>*
+  %w2_1 = load <8 x double>, <8 x double>* %w2_1_q, align 8
+  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
+  %w3_0_p = getelementptr double, double* %z3, i64 %i
+  %w3_0_q = bitcast double* %w3_0_p to <8 x double>*
+  %w3_0 = load <8 x double>, <8 x double>* %w3_0_q, align 8
+  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
+  %w3_1_p = getelementptr double, double* %z3, i64 %i2
+  %w3_1_q = bitcast double* %w3_1_p to <8 x double>*
+  %w3_1 = load <8 x double>, <8 x double>* %w3_1_q, align 8
+  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %al_p = getelementptr double, double* %a, i64 %i
+  %al_q = bitcast double* %al_p to <8 x double>*
+  %al = load <8 x double>, <8 x double>* %al_q, align 8
+  %r0 = select i1 %first, <8 x double> zeroinitializer, <8 x double> %al
+  %v0_p = getelementptr double, double* %y0, i64 %i
+  %v0_q = bitcast double* %v0_p to <8 x double>*
+  %v0 = load <8 x double>, <8 x double>* %v0_q, align 8
+  %r1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0, <8 x double> %b0, <8 x double> %r0)
+  %v1_p = getelementptr double, double* %y1, i64 %i
+  %v1_q = bitcast double* %v1_p to <8 x double>*
+  %v1 = load <8 x double>, <8 x double>* %v1_q, align 8
+  %r2 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1, <8 x double> %b1, <8 x double> %r1)
+  %v2_p = getelementptr double, double* %y2, i64 %i
+  %v2_q = bitcast double* %v2_p to <8 x double>*
+  %v2 = load <8 x double>, <8 x double>* %v2_q, align 8
+  %r3 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2, <8 x double> %b2, <8 x double> %r2)
+  %v3_p = getelementptr double, double* %y3, i64 %i
+  %v3_q = bitcast double* %v3_p to <8 x double>*
+  %v3 = load <8 x double>, <8 x double>* %v3_q, align 8
+  %r4 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3, <8 x double> %b3, <8 x double> %r3)
+  %r4_sp = getelementptr double, double* %a, i64 %i
+  %r4_sq = bitcast double* %r4_sp to <8 x double>*
+  store <8 x double> %r4, <8 x double>* %r4_sq, align 8
+  %alh_p = getelementptr double, double* %a, i64 %i2
+  %alh_q = bitcast double* %alh_p to <8 x double>*
+  %alh = load <8 x double>, <8 x double>* %alh_q, align 8
+  %r0h = select i1 %first, <8 x double> zeroinitializer, <8 x double> %alh
+  %v0h_p = getelementptr double, double* %y0, i64 %i2
+  %v0h_q = bitcast double* %v0h_p to <8 x double>*
+  %v0h = load <8 x double>, <8 x double>* %v0h_q, align 8
+  %r1h = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0h, <8 x double> %b0, <8 x double> %r0h)
+  %v1h_p = getelementptr double, double* %y1, i64 %i2
+  %v1h_q = bitcast double* %v1h_p to <8 x double>*
+  %v1h = load <8 x double>, <8 x double>* %v1h_q, align 8
+  %r2h = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1h, <8 x double> %b1, <8 x double> %r1h)
+  %v2h_p = getelementptr double, double* %y2, i64 %i2
+  %v2h_q = bitcast double* %v2h_p to <8 x double>*
+  %v2h = load <8 x double>, <8 x double>* %v2h_q, align 8
+  %r3h = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2h, <8 x double> %b2, <8 x double> %r2h)
+  %v3h_p = getelementptr double, double* %y3, i64 %i2
+  %v3h_q = bitcast double* %v3h_p to <8 x double>*
+  %v3h = load <8 x double>, <8 x double>* %v3h_q, align 8
+  %r4h = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3h, <8 x double> %b3, <8 x double> %r3h)
+  %r4h_sp = getelementptr double, double* %a, i64 %i2
+  %r4h_sq = bitcast double* %r4h_sp to <8 x double>*
+  store <8 x double> %r4h, <8 x double>* %r4h_sq, align 8
+  %inext = add nuw nsw i64 %i, 16
+  %done = icmp sge i64 %inext, %n
+  br i1 %done, label %exit, label %loop
+exit:
+  %u0 = fadd reassoc nsz contract <8 x double> %t0_0, %t0_1
+  %e0 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u0)
+  store double %e0, double* %o0p
+  %u1 = fadd reassoc nsz contract <8 x double> %t1_0, %t1_1
+  %e1 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u1)
+  store double %e1, double* %o1p
+  %u2 = fadd reassoc nsz contract <8 x double> %t2_0, %t2_1
+  %e2 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u2)
+  store double %e2, double* %o2p
+  %u3 = fadd reassoc nsz contract <8 x double> %t3_0, %t3_1
+  %e3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u3)
+  store double %e3, double* %o3p
+  ret void
+}
+
 ; out_r = sum_i y[r n + i] x[i], 0 <= r < 4: rows of a f32 table against a float64 row
 define void @dot4_f32(i64* %yp, i64* %xp, i32* %np, double* %o0p, double* %o1p, double* %o2p, double* %o3p) alwaysinline {
 entry:
@@ -181,46 +332,46 @@ loop:
   %x1_p = getelementptr double, double* %x, i64 %i2
   %x1_q = bitcast double* %x1_p to <8 x double>*
   %x1 = load <8 x double>, <8 x double>* %x1_q, align 8
-  %v0_0_p = getelementptr float, float* %y0, i64 %i
-  %v0_0_q = bitcast float* %v0_0_p to <8 x float>*
-  %v0_0_w = load <8 x float>, <8 x float>* %v0_0_q, align 4
-  %v0_0 = fpext <8 x float> %v0_0_w to <8 x double>
-  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0_0, <8 x double> %x0, <8 x double> %s0_0)
-  %v0_1_p = getelementptr float, float* %y0, i64 %i2
-  %v0_1_q = bitcast float* %v0_1_p to <8 x float>*
-  %v0_1_w = load <8 x float>, <8 x float>* %v0_1_q, align 4
-  %v0_1 = fpext <8 x float> %v0_1_w to <8 x double>
-  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0_1, <8 x double> %x1, <8 x double> %s0_1)
-  %v1_0_p = getelementptr float, float* %y1, i64 %i
-  %v1_0_q = bitcast float* %v1_0_p to <8 x float>*
-  %v1_0_w = load <8 x float>, <8 x float>* %v1_0_q, align 4
-  %v1_0 = fpext <8 x float> %v1_0_w to <8 x double>
-  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1_0, <8 x double> %x0, <8 x double> %s1_0)
-  %v1_1_p = getelementptr float, float* %y1, i64 %i2
-  %v1_1_q = bitcast float* %v1_1_p to <8 x float>*
-  %v1_1_w = load <8 x float>, <8 x float>* %v1_1_q, align 4
-  %v1_1 = fpext <8 x float> %v1_1_w to <8 x double>
-  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1_1, <8 x double> %x1, <8 x double> %s1_1)
-  %v2_0_p = getelementptr float, float* %y2, i64 %i
-  %v2_0_q = bitcast float* %v2_0_p to <8 x float>*
-  %v2_0_w = load <8 x float>, <8 x float>* %v2_0_q, align 4
-  %v2_0 = fpext <8 x float> %v2_0_w to <8 x double>
-  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2_0, <8 x double> %x0, <8 x double> %s2_0)
-  %v2_1_p = getelementptr float, float* %y2, i64 %i2
-  %v2_1_q = bitcast float* %v2_1_p to <8 x float>*
-  %v2_1_w = load <8 x float>, <8 x float>* %v2_1_q, align 4
-  %v2_1 = fpext <8 x float> %v2_1_w to <8 x double>
-  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2_1, <8 x double> %x1, <8 x double> %s2_1)
-  %v3_0_p = getelementptr float, float* %y3, i64 %i
-  %v3_0_q = bitcast float* %v3_0_p to <8 x float>*
-  %v3_0_w = load <8 x float>, <8 x float>* %v3_0_q, align 4
-  %v3_0 = fpext <8 x float> %v3_0_w to <8 x double>
-  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3_0, <8 x double> %x0, <8 x double> %s3_0)
-  %v3_1_p = getelementptr float, float* %y3, i64 %i2
-  %v3_1_q = bitcast float* %v3_1_p to <8 x float>*
-  %v3_1_w = load <8 x float>, <8 x float>* %v3_1_q, align 4
-  %v3_1 = fpext <8 x float> %v3_1_w to <8 x double>
-  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %w0_0_p = getelementptr float, float* %y0, i64 %i
+  %w0_0_q = bitcast float* %w0_0_p to <8 x float>*
+  %w0_0_w = load <8 x float>, <8 x float>* %w0_0_q, align 4
+  %w0_0 = fpext <8 x float> %w0_0_w to <8 x double>
+  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
+  %w0_1_p = getelementptr float, float* %y0, i64 %i2
+  %w0_1_q = bitcast float* %w0_1_p to <8 x float>*
+  %w0_1_w = load <8 x float>, <8 x float>* %w0_1_q, align 4
+  %w0_1 = fpext <8 x float> %w0_1_w to <8 x double>
+  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
+  %w1_0_p = getelementptr float, float* %y1, i64 %i
+  %w1_0_q = bitcast float* %w1_0_p to <8 x float>*
+  %w1_0_w = load <8 x float>, <8 x float>* %w1_0_q, align 4
+  %w1_0 = fpext <8 x float> %w1_0_w to <8 x double>
+  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
+  %w1_1_p = getelementptr float, float* %y1, i64 %i2
+  %w1_1_q = bitcast float* %w1_1_p to <8 x float>*
+  %w1_1_w = load <8 x float>, <8 x float>* %w1_1_q, align 4
+  %w1_1 = fpext <8 x float> %w1_1_w to <8 x double>
+  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
+  %w2_0_p = getelementptr float, float* %y2, i64 %i
+  %w2_0_q = bitcast float* %w2_0_p to <8 x float>*
+  %w2_0_w = load <8 x float>, <8 x float>* %w2_0_q, align 4
+  %w2_0 = fpext <8 x float> %w2_0_w to <8 x double>
+  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
+  %w2_1_p = getelementptr float, float* %y2, i64 %i2
+  %w2_1_q = bitcast float* %w2_1_p to <8 x float>*
+  %w2_1_w = load <8 x float>, <8 x float>* %w2_1_q, align 4
+  %w2_1 = fpext <8 x float> %w2_1_w to <8 x double>
+  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
+  %w3_0_p = getelementptr float, float* %y3, i64 %i
+  %w3_0_q = bitcast float* %w3_0_p to <8 x float>*
+  %w3_0_w = load <8 x float>, <8 x float>* %w3_0_q, align 4
+  %w3_0 = fpext <8 x float> %w3_0_w to <8 x double>
+  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
+  %w3_1_p = getelementptr float, float* %y3, i64 %i2
+  %w3_1_q = bitcast float* %w3_1_p to <8 x float>*
+  %w3_1_w = load <8 x float>, <8 x float>* %w3_1_q, align 4
+  %w3_1 = fpext <8 x float> %w3_1_w to <8 x double>
+  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
   %inext = add nuw nsw i64 %i, 16
   %done = icmp sge i64 %inext, %n
   br i1 %done, label %exit, label %loop
@@ -302,6 +453,173 @@ loop:
   %done = icmp sge i64 %inext, %n
   br i1 %done, label %exit, label %loop
 exit:
+  ret void
+}
+
+; a[i] = (first ? 0 : a[i]) + sum_r y[r n + i] s_r and out_r = sum_i z[r n + i] x[i], 0 <= r < 4:
+; axpy4_f32 and dot4_f32 in one loop
+define void @dot_axpy4_f32(i64* %ap, i64* %yp, i32* %np, i32* %firstp, double* %b0p, double* %b1p, double* %b2p, double* %b3p, i64* %zp, i64* %xp, double* %o0p, double* %o1p, double* %o2p, double* %o3p) alwaysinline {
+entry:
+  %ai = load i64, i64* %ap
+  %a = inttoptr i64 %ai to double*
+  %yi = load i64, i64* %yp
+  %y = inttoptr i64 %yi to float*
+  %zi = load i64, i64* %zp
+  %z = inttoptr i64 %zi to float*
+  %xi = load i64, i64* %xp
+  %x = inttoptr i64 %xi to double*
+  %n32 = load i32, i32* %np
+  %n = sext i32 %n32 to i64
+  %y0 = getelementptr float, float* %y, i64 0
+  %y1 = getelementptr float, float* %y0, i64 %n
+  %y2 = getelementptr float, float* %y1, i64 %n
+  %y3 = getelementptr float, float* %y2, i64 %n
+  %z0 = getelementptr float, float* %z, i64 0
+  %z1 = getelementptr float, float* %z0, i64 %n
+  %z2 = getelementptr float, float* %z1, i64 %n
+  %z3 = getelementptr float, float* %z2, i64 %n
+  %f = load i32, i32* %firstp
+  %first = icmp ne i32 %f, 0
+  %b0s = load double, double* %b0p
+  %b0_ = insertelement <8 x double> undef, double %b0s, i32 0
+  %b0 = shufflevector <8 x double> %b0_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b1s = load double, double* %b1p
+  %b1_ = insertelement <8 x double> undef, double %b1s, i32 0
+  %b1 = shufflevector <8 x double> %b1_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b2s = load double, double* %b2p
+  %b2_ = insertelement <8 x double> undef, double %b2s, i32 0
+  %b2 = shufflevector <8 x double> %b2_, <8 x double> undef, <8 x i32> zeroinitializer
+  %b3s = load double, double* %b3p
+  %b3_ = insertelement <8 x double> undef, double %b3s, i32 0
+  %b3 = shufflevector <8 x double> %b3_, <8 x double> undef, <8 x i32> zeroinitializer
+  br label %loop
+loop:
+  %i = phi i64 [0, %entry], [%inext, %loop]
+  %s0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
+  %s0_1 = phi <8 x double> [zeroinitializer, %entry], [%t0_1, %loop]
+  %s1_0 = phi <8 x double> [zeroinitializer, %entry], [%t1_0, %loop]
+  %s1_1 = phi <8 x double> [zeroinitializer, %entry], [%t1_1, %loop]
+  %s2_0 = phi <8 x double> [zeroinitializer, %entry], [%t2_0, %loop]
+  %s2_1 = phi <8 x double> [zeroinitializer, %entry], [%t2_1, %loop]
+  %s3_0 = phi <8 x double> [zeroinitializer, %entry], [%t3_0, %loop]
+  %s3_1 = phi <8 x double> [zeroinitializer, %entry], [%t3_1, %loop]
+  %i2 = add i64 %i, 8
+  %x0_p = getelementptr double, double* %x, i64 %i
+  %x0_q = bitcast double* %x0_p to <8 x double>*
+  %x0 = load <8 x double>, <8 x double>* %x0_q, align 8
+  %x1_p = getelementptr double, double* %x, i64 %i2
+  %x1_q = bitcast double* %x1_p to <8 x double>*
+  %x1 = load <8 x double>, <8 x double>* %x1_q, align 8
+  %w0_0_p = getelementptr float, float* %z0, i64 %i
+  %w0_0_q = bitcast float* %w0_0_p to <8 x float>*
+  %w0_0_w = load <8 x float>, <8 x float>* %w0_0_q, align 4
+  %w0_0 = fpext <8 x float> %w0_0_w to <8 x double>
+  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
+  %w0_1_p = getelementptr float, float* %z0, i64 %i2
+  %w0_1_q = bitcast float* %w0_1_p to <8 x float>*
+  %w0_1_w = load <8 x float>, <8 x float>* %w0_1_q, align 4
+  %w0_1 = fpext <8 x float> %w0_1_w to <8 x double>
+  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
+  %w1_0_p = getelementptr float, float* %z1, i64 %i
+  %w1_0_q = bitcast float* %w1_0_p to <8 x float>*
+  %w1_0_w = load <8 x float>, <8 x float>* %w1_0_q, align 4
+  %w1_0 = fpext <8 x float> %w1_0_w to <8 x double>
+  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
+  %w1_1_p = getelementptr float, float* %z1, i64 %i2
+  %w1_1_q = bitcast float* %w1_1_p to <8 x float>*
+  %w1_1_w = load <8 x float>, <8 x float>* %w1_1_q, align 4
+  %w1_1 = fpext <8 x float> %w1_1_w to <8 x double>
+  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
+  %w2_0_p = getelementptr float, float* %z2, i64 %i
+  %w2_0_q = bitcast float* %w2_0_p to <8 x float>*
+  %w2_0_w = load <8 x float>, <8 x float>* %w2_0_q, align 4
+  %w2_0 = fpext <8 x float> %w2_0_w to <8 x double>
+  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
+  %w2_1_p = getelementptr float, float* %z2, i64 %i2
+  %w2_1_q = bitcast float* %w2_1_p to <8 x float>*
+  %w2_1_w = load <8 x float>, <8 x float>* %w2_1_q, align 4
+  %w2_1 = fpext <8 x float> %w2_1_w to <8 x double>
+  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
+  %w3_0_p = getelementptr float, float* %z3, i64 %i
+  %w3_0_q = bitcast float* %w3_0_p to <8 x float>*
+  %w3_0_w = load <8 x float>, <8 x float>* %w3_0_q, align 4
+  %w3_0 = fpext <8 x float> %w3_0_w to <8 x double>
+  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
+  %w3_1_p = getelementptr float, float* %z3, i64 %i2
+  %w3_1_q = bitcast float* %w3_1_p to <8 x float>*
+  %w3_1_w = load <8 x float>, <8 x float>* %w3_1_q, align 4
+  %w3_1 = fpext <8 x float> %w3_1_w to <8 x double>
+  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %al_p = getelementptr double, double* %a, i64 %i
+  %al_q = bitcast double* %al_p to <8 x double>*
+  %al = load <8 x double>, <8 x double>* %al_q, align 8
+  %r0 = select i1 %first, <8 x double> zeroinitializer, <8 x double> %al
+  %v0_p = getelementptr float, float* %y0, i64 %i
+  %v0_q = bitcast float* %v0_p to <8 x float>*
+  %v0_w = load <8 x float>, <8 x float>* %v0_q, align 4
+  %v0 = fpext <8 x float> %v0_w to <8 x double>
+  %r1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0, <8 x double> %b0, <8 x double> %r0)
+  %v1_p = getelementptr float, float* %y1, i64 %i
+  %v1_q = bitcast float* %v1_p to <8 x float>*
+  %v1_w = load <8 x float>, <8 x float>* %v1_q, align 4
+  %v1 = fpext <8 x float> %v1_w to <8 x double>
+  %r2 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1, <8 x double> %b1, <8 x double> %r1)
+  %v2_p = getelementptr float, float* %y2, i64 %i
+  %v2_q = bitcast float* %v2_p to <8 x float>*
+  %v2_w = load <8 x float>, <8 x float>* %v2_q, align 4
+  %v2 = fpext <8 x float> %v2_w to <8 x double>
+  %r3 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2, <8 x double> %b2, <8 x double> %r2)
+  %v3_p = getelementptr float, float* %y3, i64 %i
+  %v3_q = bitcast float* %v3_p to <8 x float>*
+  %v3_w = load <8 x float>, <8 x float>* %v3_q, align 4
+  %v3 = fpext <8 x float> %v3_w to <8 x double>
+  %r4 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3, <8 x double> %b3, <8 x double> %r3)
+  %r4_sp = getelementptr double, double* %a, i64 %i
+  %r4_sq = bitcast double* %r4_sp to <8 x double>*
+  store <8 x double> %r4, <8 x double>* %r4_sq, align 8
+  %alh_p = getelementptr double, double* %a, i64 %i2
+  %alh_q = bitcast double* %alh_p to <8 x double>*
+  %alh = load <8 x double>, <8 x double>* %alh_q, align 8
+  %r0h = select i1 %first, <8 x double> zeroinitializer, <8 x double> %alh
+  %v0h_p = getelementptr float, float* %y0, i64 %i2
+  %v0h_q = bitcast float* %v0h_p to <8 x float>*
+  %v0h_w = load <8 x float>, <8 x float>* %v0h_q, align 4
+  %v0h = fpext <8 x float> %v0h_w to <8 x double>
+  %r1h = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0h, <8 x double> %b0, <8 x double> %r0h)
+  %v1h_p = getelementptr float, float* %y1, i64 %i2
+  %v1h_q = bitcast float* %v1h_p to <8 x float>*
+  %v1h_w = load <8 x float>, <8 x float>* %v1h_q, align 4
+  %v1h = fpext <8 x float> %v1h_w to <8 x double>
+  %r2h = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1h, <8 x double> %b1, <8 x double> %r1h)
+  %v2h_p = getelementptr float, float* %y2, i64 %i2
+  %v2h_q = bitcast float* %v2h_p to <8 x float>*
+  %v2h_w = load <8 x float>, <8 x float>* %v2h_q, align 4
+  %v2h = fpext <8 x float> %v2h_w to <8 x double>
+  %r3h = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2h, <8 x double> %b2, <8 x double> %r2h)
+  %v3h_p = getelementptr float, float* %y3, i64 %i2
+  %v3h_q = bitcast float* %v3h_p to <8 x float>*
+  %v3h_w = load <8 x float>, <8 x float>* %v3h_q, align 4
+  %v3h = fpext <8 x float> %v3h_w to <8 x double>
+  %r4h = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3h, <8 x double> %b3, <8 x double> %r3h)
+  %r4h_sp = getelementptr double, double* %a, i64 %i2
+  %r4h_sq = bitcast double* %r4h_sp to <8 x double>*
+  store <8 x double> %r4h, <8 x double>* %r4h_sq, align 8
+  %inext = add nuw nsw i64 %i, 16
+  %done = icmp sge i64 %inext, %n
+  br i1 %done, label %exit, label %loop
+exit:
+  %u0 = fadd reassoc nsz contract <8 x double> %t0_0, %t0_1
+  %e0 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u0)
+  store double %e0, double* %o0p
+  %u1 = fadd reassoc nsz contract <8 x double> %t1_0, %t1_1
+  %e1 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u1)
+  store double %e1, double* %o1p
+  %u2 = fadd reassoc nsz contract <8 x double> %t2_0, %t2_1
+  %e2 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u2)
+  store double %e2, double* %o2p
+  %u3 = fadd reassoc nsz contract <8 x double> %t3_0, %t3_1
+  %e3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u3)
+  store double %e3, double* %o3p
   ret void
 }
 

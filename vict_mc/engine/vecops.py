@@ -115,31 +115,56 @@ def _first() -> str:
     return "  %f = load i32, i32* %firstp\n  %first = icmp ne i32 %f, 0\n"
 
 
-def _axpy_body(t: str, R: int) -> str:
-    """a[i..i+W) = (first ? 0 : a) + y0 s0 + y1 s1 + ..., in that order (rows %y<r>, %b<r> = s_r)."""
-    out = _vload("al", "%a", "f64", "%i") + f"  %r0 = select i1 %first, {V8} zeroinitializer, {V8} %al\n"
+def _axpy_body(t: str, R: int, i: str = "%i", tag: str = "") -> str:
+    """a[i..i+W) = (first ? 0 : a) + y0 s0 + y1 s1 + ..., in that order (rows %y<r>, %b<r> = s_r);
+    ``tag`` keeps the names of a second copy in the same loop apart."""
+    out = _vload(f"al{tag}", "%a", "f64", i)
+    out += f"  %r0{tag} = select i1 %first, {V8} zeroinitializer, {V8} %al{tag}\n"
     for r in range(R):
-        out += _vload(f"v{r}", f"%y{r}", t, "%i")
-        out += f"  %r{r + 1} = call contract {V8} @llvm.fmuladd.v{W}f64({V8} %v{r}, {V8} %b{r}, {V8} %r{r})\n"
-    return out + _vstore(f"r{R}", "%a", "%i")
+        out += _vload(f"v{r}{tag}", f"%y{r}", t, i)
+        out += (f"  %r{r + 1}{tag} = call contract {V8} @llvm.fmuladd.v{W}f64({V8} %v{r}{tag}, {V8} %b{r}, "
+                f"{V8} %r{r}{tag})\n")  # fmt: skip
+    return out + _vstore(f"r{R}{tag}", "%a", i)
 
 
-def dot(t: str, R: int) -> str:
-    """out_r = sum_i y[r n + i] x[i]: R rows of a table against one float64 row. Two
-    accumulators a row (2 W elements a trip) hide the FMA latency."""
-    head = _define(f"dot{R}_{t}", ["i64* %yp", "i64* %xp", "i32* %np", *_scalars("o", R)],
-                   _ptr("y", TYPES[t]) + _ptr("x", "double"))  # fmt: skip
+def _dot_parts(t: str, R: int, rows: str) -> tuple[str, str, str]:
+    """The phis, loop body and exit of out_r = sum_i rows_r[i] x[i] with two accumulators a row
+    (2 W elements a trip, hiding the FMA latency); the body defines %i2 = i + W."""
     phis, ends = "", ""
     body = f"  %i2 = add i64 %i, {W}\n" + _vload("x0", "%x", "f64", "%i") + _vload("x1", "%x", "f64", "%i2")
     for r in range(R):
         for h in range(2):
             phis += f"  %s{r}_{h} = phi {V8} [zeroinitializer, %entry], [%t{r}_{h}, %loop]\n"
-            body += _vload(f"v{r}_{h}", f"%y{r}", t, "%i2" if h else "%i")
-            body += f"  %t{r}_{h} = {FMA}({V8} %v{r}_{h}, {V8} %x{h}, {V8} %s{r}_{h})\n"
+            body += _vload(f"w{r}_{h}", f"%{rows}{r}", t, "%i2" if h else "%i")
+            body += f"  %t{r}_{h} = {FMA}({V8} %w{r}_{h}, {V8} %x{h}, {V8} %s{r}_{h})\n"
         ends += f"  %u{r} = fadd reassoc nsz contract {V8} %t{r}_0, %t{r}_1\n"
         ends += f"  %e{r} = {REDUCE} %u{r})\n  store double %e{r}, double* %o{r}p\n"
+    return phis, body, ends
+
+
+def dot(t: str, R: int) -> str:
+    """out_r = sum_i y[r n + i] x[i]: R rows of a table against one float64 row."""
+    head = _define(f"dot{R}_{t}", ["i64* %yp", "i64* %xp", "i32* %np", *_scalars("o", R)],
+                   _ptr("y", TYPES[t]) + _ptr("x", "double"))  # fmt: skip
+    phis, body, ends = _dot_parts(t, R, "y")
     doc = f"\n; out_r = sum_i y[r n + i] x[i], 0 <= r < {R}: rows of a {t} table against a float64 row"
     return doc + head + _rows("y", t, R) + _loop(body, 2 * W, phis, ends)
+
+
+def dot_axpy(t: str, R: int) -> str:
+    """axpy of R rows y into a, and dot of the next R rows z against x, in one loop: the same
+    operations in the same order as axpy then dot (bit for bit), but neither waits on the
+    other. The kernel's pass does block k's axpy with block k + 1's dot products."""
+    params = ["i64* %ap", "i64* %yp", "i32* %np", "i32* %firstp", *_scalars("b", R), "i64* %zp", "i64* %xp",
+              *_scalars("o", R)]  # fmt: skip
+    head = _define(f"dot_axpy{R}_{t}", params,
+                   _ptr("a", "double") + _ptr("y", TYPES[t]) + _ptr("z", TYPES[t]) + _ptr("x", "double"))  # fmt: skip
+    setup = _rows("y", t, R) + _rows("z", t, R) + _first() + "".join(_broadcast(f"b{r}") for r in range(R))
+    phis, body, ends = _dot_parts(t, R, "z")
+    body += _axpy_body(t, R) + _axpy_body(t, R, "%i2", "h")
+    doc = (f"\n; a[i] = (first ? 0 : a[i]) + sum_r y[r n + i] s_r and out_r = sum_i z[r n + i] x[i], 0 <= r < {R}:"
+           f"\n; axpy{R}_{t} and dot{R}_{t} in one loop")  # fmt: skip
+    return doc + head + setup + _loop(body, 2 * W, phis, ends)
 
 
 def axpy(t: str, R: int) -> str:
@@ -214,7 +239,7 @@ def sines() -> str:
 def source() -> str:
     parts = [HEADER]
     for t in TYPES:  # rows of Yᵀ (kernels._modal_pass) and, f64, the four wheels' mode shapes
-        parts += [dot(t, ROWS), axpy(t, ROWS)]
+        parts += [dot(t, ROWS), axpy(t, ROWS), dot_axpy(t, ROWS)]
     parts += [advance(), sines()]
     return "".join(parts)
 
