@@ -166,6 +166,33 @@ def test_sines_by_recurrence_match_numpy(ti_bc):
         assert np.max(np.abs(out - exact)) < 1e-12 * amp, th
 
 
+def test_sines4_is_sines_on_each_row_bit_for_bit(ti_bc):
+    """sines4 (the kernel's four wheels in one loop) == sines on each row, exactly."""
+    ti, bc = ti_bc
+    n = 16 * L.PAD
+    th = np.array([1e-6, np.pi / 8, 1.0, np.pi - 1e-5])
+
+    @ti.kernel
+    def run(oa: ti.u64, ob: ti.u64, n: ti.i32, t: ti.types.ndarray(dtype=ti.f64, ndim=1)):
+        for _ in range(1):
+            o, m = ti.cast(oa, ti.i64), n
+            s = ti.Vector([0.3 * ti.sin(t[j]) for j in range(4)])
+            c = ti.Vector([2.0 * ti.cos(t[j]) for j in range(4)])
+            c8 = ti.Vector([2.0 * ti.cos(8.0 * t[j]) for j in range(4)])
+            s0, c0, c80, s1, c1, c81 = s[0], c[0], c8[0], s[1], c[1], c8[1]
+            s2, c2, c82, s3, c3, c83 = s[2], c[2], c8[2], s[3], c[3], c8[3]
+            bc.sines4(o, m, s0, c0, c80, s1, c1, c81, s2, c2, c82, s3, c3, c83)
+            for j in ti.static(range(4)):
+                row = ti.cast(ob, ti.i64) + 8 * j * n
+                sj, cj, c8j = s[j], c[j], c8[j]
+                bc.sines(row, m, sj, cj, c8j)
+
+    four, one = np.zeros(4 * n), np.zeros(4 * n)
+    run(_addr(four), _addr(one), n, th)
+    assert np.array_equal(four, one)
+    np.testing.assert_allclose(four.reshape(4, n)[:, 0], 0.3 * np.sin(th), rtol=1e-12)
+
+
 def test_taichi_needs_the_fence(ti_bc):
     """Why the kernel stores at the fence after a call that writes st: Taichi 1.7.4 does not know
     that a bitcode call writes memory and takes a load after the call from the same load before

@@ -189,11 +189,10 @@ def _contact(vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov, oq, Kp, oyw, 
     """
     s, c, c8 = _wheel_sines(vp, b, n)
     m = Kp
-    for j in ti.static(range(4)):
-        row = _addr(st_addr, oyw + j * Kp)
-        sj, cj, c8j = s[j], c[j], c8[j]
-        _bc.sines(row, m, sj, cj, c8j)
     yw = _addr(st_addr, oyw)
+    s0, c0, c80, s1, c1, c81 = s[0], c[0], c8[0], s[1], c[1], c8[1]  # the call takes local variables
+    s2, c2, c82, s3, c3, c83 = s[2], c[2], c8[2], s[3], c[3], c8[3]
+    _bc.sines4(yw, m, s0, c0, c80, s1, c1, c81, s2, c2, c82, s3, c3, c83)  # the four chains overlap
     q = _addr(st_addr, oq)
     z0w, z1w, z2w, z3w = 0.0, 0.0, 0.0, 0.0  # the rail under wheels 1-4
     _bc.dot4_f64(yw, q, m, z0w, z1w, z2w, z3w)

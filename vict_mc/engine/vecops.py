@@ -211,28 +211,41 @@ def advance() -> str:
     return doc + head + setup + _loop(body, W)
 
 
-def sines() -> str:
-    """out[k] = amp sin((k + 1) θ), 0 <= k < n, from s = amp sin θ, c = 2 cos θ, c8 = 2 cos 8θ:
-    the first W by the recurrence t_(k+1) = c t_k - t_(k-1) (t_0 = 0, t_1 = s), then W at a
-    time by the same recurrence W apart, T_(j+1) = c8 T_j - T_(j-1) (31 vector steps for n = 256:
-    its rounding grows at most with their square, ~1e-13 of amp)."""
-    head = _define("sines", ["i64* %op", "i32* %np", "double* %sp", "double* %cp", "double* %c8p"], _ptr("o", "double"))
-    setup = "  %s = load double, double* %sp\n  %c = load double, double* %cp\n" + _broadcast("c8")
-    setup += "  %t0 = fadd double 0.0, 0.0\n  %t1 = fadd double %s, 0.0\n"
-    for k in range(1, W):
-        setup += f"  %m{k} = fmul double %c, %t{k}\n  %t{k + 1} = fsub double %m{k}, %t{k - 1}\n"
-    cur, prev = "zeroinitializer", "zeroinitializer"
-    for k in range(W):  # cur = [t_1 .. t_W], prev = [t_(1-W) .. t_0] = [-t_(W-1) .. -t_1, 0]
-        setup += f"  %cur{k} = insertelement {V8} {cur}, double %t{k + 1}, i32 {k}\n"
-        cur = f"%cur{k}"
-        if k < W - 1:
-            setup += f"  %neg{k} = fneg double %t{W - 1 - k}\n"
-            setup += f"  %prev{k} = insertelement {V8} {prev}, double %neg{k}, i32 {k}\n"
-            prev = f"%prev{k}"
-    phis = (f"  %T = phi {V8} [{cur}, %entry], [%Tn, %loop]\n"
-            f"  %P = phi {V8} [{prev}, %entry], [%T, %loop]\n")  # fmt: skip
-    body = _vstore("T", "%o", "%i") + f"  %Tm = fmul {V8} %c8, %T\n  %Tn = fsub {V8} %Tm, %P\n"
+def sines(R: int = 1) -> str:
+    """out[j n + k] = amp sin((k + 1) θ_j), 0 <= k < n, for R rows j from s_j = amp sin θ_j,
+    c_j = 2 cos θ_j, c8_j = 2 cos 8θ_j: the first W by the recurrence t_(k+1) = c t_k - t_(k-1)
+    (t_0 = 0, t_1 = s), then W at a time by the same recurrence W apart,
+    T_(j+1) = c8 T_j - T_(j-1) (31 vector steps for n = 256: its rounding grows at most with
+    their square, ~1e-13 of amp). Each row's chain is latency-bound (a multiply, then a subtract,
+    a step); with R rows in one loop, R chains overlap. Every row is computed as with R = 1."""
+    name = "sines" if R == 1 else f"sines{R}"
+    tags = [""] if R == 1 else [str(j) for j in range(R)]
+    params = ["i64* %op", "i32* %np"]
+    for j in tags:
+        params += [f"double* %s{j}p", f"double* %c{j}p", f"double* %c8{j}p"]
+    head = _define(name, params, _ptr("o", "double"))
+    setup, phis, body = _rows("o", "f64", R) if R > 1 else "", "", ""
+    for r, j in enumerate(tags):
+        o = f"%o{r}" if R > 1 else "%o"
+        setup += f"  %s{j} = load double, double* %s{j}p\n  %c{j} = load double, double* %c{j}p\n"
+        setup += _broadcast(f"c8{j}")
+        setup += f"  %t0{j} = fadd double 0.0, 0.0\n  %t1{j} = fadd double %s{j}, 0.0\n"
+        for k in range(1, W):
+            setup += f"  %m{k}{j} = fmul double %c{j}, %t{k}{j}\n  %t{k + 1}{j} = fsub double %m{k}{j}, %t{k - 1}{j}\n"
+        cur, prev = "zeroinitializer", "zeroinitializer"
+        for k in range(W):  # cur = [t_1 .. t_W], prev = [t_(1-W) .. t_0] = [-t_(W-1) .. -t_1, 0]
+            setup += f"  %cur{k}{j} = insertelement {V8} {cur}, double %t{k + 1}{j}, i32 {k}\n"
+            cur = f"%cur{k}{j}"
+            if k < W - 1:
+                setup += f"  %neg{k}{j} = fneg double %t{W - 1 - k}{j}\n"
+                setup += f"  %prev{k}{j} = insertelement {V8} {prev}, double %neg{k}{j}, i32 {k}\n"
+                prev = f"%prev{k}{j}"
+        phis += (f"  %T{j} = phi {V8} [{cur}, %entry], [%Tn{j}, %loop]\n"
+                 f"  %P{j} = phi {V8} [{prev}, %entry], [%T{j}, %loop]\n")  # fmt: skip
+        body += _vstore(f"T{j}", o, "%i") + f"  %Tm{j} = fmul {V8} %c8{j}, %T{j}\n  %Tn{j} = fsub {V8} %Tm{j}, %P{j}\n"
     doc = "\n; out[k] = amp sin((k + 1) θ), 0 <= k < n, from amp sin θ, 2 cos θ and 2 cos 8θ (vecops.sines)"
+    if R > 1:
+        doc = f"\n; the same for {R} rows of n, each from its own θ, in one loop (vecops.sines)"
     return doc + head + setup + _loop(body, W, phis)
 
 
@@ -240,7 +253,7 @@ def source() -> str:
     parts = [HEADER]
     for t in TYPES:  # rows of Yᵀ (kernels._modal_pass) and, f64, the four wheels' mode shapes
         parts += [dot(t, ROWS), axpy(t, ROWS), dot_axpy(t, ROWS)]
-    parts += [advance(), sines()]
+    parts += [advance(), sines(), sines(4)]
     return "".join(parts)
 
 
