@@ -8,12 +8,51 @@ in the same run as the yardstick (the machine is shared and noisy: best of 3 lau
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 from vict_mc import bench
 from vict_mc.engine import runtime
+
+# one fresh process: import and Taichi init, then the first launch of one step (which compiles,
+# or loads the kernel from the offline cache), then a second launch (the run alone)
+_COMPILE_PROBE = """
+import json, sys, time
+t0 = time.perf_counter()
+from vict_mc import bench
+from vict_mc.engine import runtime
+from vict_mc.engine.batch import run_models
+runtime.init(None)
+t1 = time.perf_counter()
+m = bench.representative_model(rail_m=float(sys.argv[1]), steps=1)
+t2 = time.perf_counter()
+run_models([m])
+t3 = time.perf_counter()
+run_models([m])
+t4 = time.perf_counter()
+print(json.dumps({"import_init": t1 - t0, "first": t3 - t2, "second": t4 - t3}))
+"""
+
+
+def _compile_times() -> list[str]:
+    """Compile and cache-load times, each in a fresh process on an empty offline cache folder."""
+    rows = ["| process | cache | import + init [s] | first launch [s] | second launch [s] |", "|---" * 5 + "|"]
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "VICT_MC_CACHE": cache}
+        for rail, what in ((66.0, "empty"), (66.0, "holds this size"), (24.0, "holds the 66 m size only"),
+                           (24.0, "holds both sizes")):  # fmt: skip
+            out = subprocess.run([sys.executable, "-c", _COMPILE_PROBE, str(rail)], env=env, check=True,
+                                 capture_output=True, text=True).stdout  # fmt: skip
+            t = json.loads(out.strip().splitlines()[-1])
+            rows.append(f"| {rail:.0f} m rail, 1 step | {what} | {t['import_init']:.2f} | {t['first']:.2f} | "
+                        f"{t['second']:.3f} |")  # fmt: skip
+    return rows
 
 
 def _rate(model, batch: int, threads: int) -> float:
@@ -82,6 +121,16 @@ def main() -> None:
         rate = _rate(m, 64, threads)
         gf = rate * bench.flops_per_step(m.N, m.K) / 1e9
         lines.append(f"| {rail:.0f} | {m.N} | {m.K} | {m.ndof} | {rate:.3e} | {gf:.1f} |")
+    lines += ["", "## Compile time and the offline cache", ""]
+    lines += _compile_times()
+    lines += [
+        "",
+        "The kernel is compiled once per table dtype and padded size (its template arguments), on "
+        "its first launch. Taichi's offline cache keeps the compiled kernels, keyed by the kernel's "
+        "source and template arguments; it ignores some init flags, so `engine/runtime.py` puts it "
+        "in a folder whose name hashes the Taichi version, every init flag and the linked bitcode "
+        "(`tests/test_engine_batch.py` checks that key).",
+    ]
     lines += ["", f"Total benchmark time {time.perf_counter() - t_start:.0f} s.", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     text = "\n".join(lines)

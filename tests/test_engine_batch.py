@@ -74,3 +74,19 @@ def test_kernel_rows_start_on_a_cache_line(dtype):
         offsets = L.st_offsets(Np, Kp)
         assert all(o % line == 0 for name, o in offsets.items() if name != "fence"), offsets
         assert offsets["end"] > offsets["fence"]
+
+
+def test_offline_cache_folder_depends_on_every_flag_and_the_bitcode():
+    """Taichi's offline cache ignores some init flags and the linked bitcode (TAICHI_NOTES):
+    a change in either must lead to another folder, so no stale kernel is reused."""
+    from vict_mc.engine.vecops import BC
+
+    flags = dict(cpu_max_num_threads=2, make_cpu_multithreading_loop=False, cache_loop_invariant_global_vars=False)
+    bitcode = BC.read_bytes()
+    here = runtime._cache_dir(flags, bitcode)
+    assert here == runtime._cache_dir(dict(reversed(flags.items())), bitcode)  # order does not matter
+    assert here == runtime._cache_dir(flags)  # the shipped bitcode is the default
+    for key in flags:
+        other = {**flags, key: not flags[key] if isinstance(flags[key], bool) else flags[key] + 1}
+        assert runtime._cache_dir(other, bitcode) != here, key
+    assert runtime._cache_dir(flags, bitcode + b"\0") != here

@@ -21,12 +21,14 @@ from pathlib import Path
 _STATE: dict = {}
 
 
-def _cache_dir(flags: dict) -> str:
+def _cache_dir(flags: dict, bitcode: bytes | None = None) -> str:
+    """The offline-cache folder for these init flags and linked bitcode (default: vecops.bc)."""
     import taichi as ti
 
     # the kernels link vecops.bc: Taichi's cache would not notice a change in it
-    bitcode = hashlib.sha256(Path(__file__).with_name("vecops.bc").read_bytes()).hexdigest()
-    key = repr((ti.__version__, sorted(flags.items()), bitcode))
+    if bitcode is None:
+        bitcode = Path(__file__).with_name("vecops.bc").read_bytes()
+    key = repr((ti.__version__, sorted(flags.items()), hashlib.sha256(bitcode).hexdigest()))
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     root = Path(os.environ.get("VICT_MC_CACHE", Path.home() / ".cache" / "vict-mc"))
     return str(root / f"taichi-{digest}")
