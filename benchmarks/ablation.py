@@ -5,8 +5,9 @@ Run: ``python benchmarks/ablation.py [--rounds 5]`` (about a minute). Builds var
 replaced by ``pass`` (the results are then wrong; the divergence check is off in every variant,
 the full one included, so no instance stops early), and times them on the representative model
 (batch 64, 2 threads), round-robin, best of the rounds. The time of a part is the full step's
-minus the step without it, in cycles at the nominal 2.6 GHz per core. Quoted in
-reports/performance.md.
+minus the step without it, in cycles at the nominal 2.6 GHz per core. Also the products
+alone: a step of only the pass over Yᵀ, less an empty step (against benchmarks/modal_pass.c).
+Quoted in reports/performance.md.
 """
 
 import argparse
@@ -26,6 +27,9 @@ PARTS = {
     "recording (_record)": ["_record("],
     "all but the advances and fences": ["_modal_pass(", "zl, vl = _support(", "_contact(", "_record(", "_vehicle("],
 }
+# the step reduced to the products: the rest of the step's calls left out (and an empty step)
+REST = ["_contact(", "zl, vl = _support(", "_vehicle(", "_record(", "_advance(st", "_advance_rows("]
+ALONE = {"only the products": REST, "an empty step": [*REST, "_modal_pass("]}
 CHECK = "if not (ti.abs(st[ov + 6]) < 1.0 and ti.abs(st[ov + 9]) < 1.0):"
 GHZ = 2.6
 
@@ -62,7 +66,7 @@ def main() -> None:
     source = Path(kernels.__file__).read_text()
     with tempfile.TemporaryDirectory() as tmp:
         variants = {"full step": _variant(source, [], Path(tmp), "full")}
-        for i, (part, calls) in enumerate(PARTS.items()):
+        for i, (part, calls) in enumerate((PARTS | ALONE).items()):
             variants[part] = _variant(source, calls, Path(tmp), f"v{i}")
         best = dict.fromkeys(variants, float("inf"))
         try:
@@ -88,6 +92,8 @@ def main() -> None:
     for part in PARTS:
         c = cycles(best[part])
         print(f"  {part:36s} {full - c:8,.0f} cycles ({100 * (full - c) / full:4.0f} %)")
+    alone = cycles(best["only the products"]) - cycles(best["an empty step"])
+    print(f"the products alone (a step of only the pass, less an empty step): {alone:,.0f} cycles")
 
 
 if __name__ == "__main__":
