@@ -42,6 +42,7 @@ def main() -> None:
     ap.add_argument("--instances", type=int, default=1024)
     ap.add_argument("--chunk-size", type=int, default=64)
     ap.add_argument("--out", type=Path, default=Path("reports/mc_benchmark.md"))
+    ap.add_argument("--build-workers", type=int, help="build processes (default: the runner's)")
     ap.add_argument("--serial-build", action="store_true",
                     help="build each chunk in this process before its kernel (no overlap), for comparison")  # fmt: skip
     args = ap.parse_args()
@@ -52,7 +53,7 @@ def main() -> None:
     prefetched = runner._prefetched_builds
     if args.serial_build:
 
-        def prefetched(study, todo):
+        def prefetched(study, todo, workers=1):
             for c, idx in todo.items():
                 yield c, idx, runner.build_chunk(study, idx)
 
@@ -72,7 +73,8 @@ def main() -> None:
     threads = runtime.init(None)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        df = runner.run(study, Path(tmp) / "run", chunk_size=args.chunk_size, threads=threads, quiet=True)
+        df = runner.run(study, Path(tmp) / "run", chunk_size=args.chunk_size, threads=threads, quiet=True,
+                        build_workers=args.build_workers)  # fmt: skip
         wall = time.perf_counter() - t0
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     peak_child_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
@@ -85,15 +87,17 @@ def main() -> None:
         )
     else:
         build_rows[0] = build_rows[0].format(
-            "building the first chunk here, and waiting for the build process's later ones (each built while "
+            "building the first chunk here, and waiting for the build processes' later ones (each built while "
             "the kernel runs the chunk before)"
         )
-        build_rows.append(f"| CPU time of the build process (sampling, fields, profiles, assembly, stable step) "
+        build_rows.append(f"| CPU time of the build processes (sampling, fields, profiles, assembly, stable step) "
                           f"| {build_cpu:.1f} s |")  # fmt: skip
     memory = [f"| peak resident memory of the run's process | {peak_mb:.0f} MB |"]
     if not args.serial_build:
-        memory.append(f"| peak resident memory of the build process | {peak_child_mb:.0f} MB |")
+        memory.append(f"| peak resident memory of a build process | {peak_child_mb:.0f} MB |")
+    workers = args.build_workers or runner.default_build_workers()
     how = ", each chunk built before its kernel (`--serial-build`)" if args.serial_build else ""
+    how = how or f", {workers} build process{'es' if workers > 1 else ''}"
     lines = [
         "# End-to-end Monte-Carlo benchmark",
         "",

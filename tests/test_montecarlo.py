@@ -66,8 +66,10 @@ def test_same_numbers_whatever_the_chunk_size_and_threads(tmp_path):
     study = load_study(study_file(tmp_path))
     a = runner.run(study, tmp_path / "a", chunk_size=5, threads=1, quiet=True)
     b = runner.run(study, tmp_path / "b", chunk_size=16, threads=2, quiet=True)
+    c = runner.run(study, tmp_path / "c", chunk_size=2, threads=2, quiet=True, build_workers=3)
     assert len(a) == 10 and set(a["status"]) == {"ok"}
     pd.testing.assert_frame_equal(a, b)
+    pd.testing.assert_frame_equal(a, c)  # chunks built by three processes, out of turn
     assert a["vehicle.speed_kmh"].nunique() == 10 and a["track.spacing_std_m"].nunique() == 10
 
 

@@ -38,6 +38,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, help="output directory (default: runs/<study name>)")
     r.add_argument("--chunk-size", type=_positive_int, help="instances per kernel launch")
     r.add_argument("--threads", type=_positive_int, help="Taichi threads (default: usable cores)")
+    r.add_argument("--build-workers", type=_positive_int,
+                   help="processes building the next chunks while the kernel runs (default: a quarter of the "
+                        "usable cores, at least 1)")  # fmt: skip
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--restart", action="store_true", help="discard what --out holds and start over")
     dask_help = ("run the chunks on a Dask cluster: a scheduler address (tcp://host:8786), a scheduler file "
@@ -96,7 +99,7 @@ def _run(args) -> int:
     out = args.out or Path("runs") / study.name
     t0 = time.perf_counter()
     df = runner.run(study, out, chunk_size=args.chunk_size, threads=args.threads, quiet=args.quiet,
-                    restart=args.restart, dask=args.dask)  # fmt: skip
+                    restart=args.restart, dask=args.dask, build_workers=args.build_workers)  # fmt: skip
     ok = int((df["status"] == "ok").sum())
     print(f"{study.name}: {len(df)} instances ({ok} ok) in {time.perf_counter() - t0:.1f} s -> {out}")
     return 0

@@ -16,6 +16,7 @@ import multiprocessing
 import os
 import shutil
 import sys
+from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -88,15 +89,29 @@ def check(study: Study) -> Model:
     return first
 
 
+def default_build_workers() -> int:
+    """Build processes for a run here: a quarter of the usable cores, at least one.
+
+    Building an instance takes about two thirds of the core time its kernel run takes (a
+    Monte-Carlo instance of ~210 DOF: ~10 ms against ~15 ms), so about a quarter of the cores
+    building keeps the kernel's threads fed; on 2 cores, one process that shares them."""
+    return max(1, runtime.default_threads() // 4)
+
+
 def run(study: Study, out: Path, *, chunk_size: int | None = None, threads: int | None = None,
-        quiet: bool = False, restart: bool = False, dask: str | None = None) -> pd.DataFrame:  # fmt: skip
+        quiet: bool = False, restart: bool = False, dask: str | None = None,
+        build_workers: int | None = None) -> pd.DataFrame:  # fmt: skip
     """Run (or resume) a study into ``out``; returns the instances table.
 
     With ``dask`` (a scheduler address or ``local:N``) the chunks run on a Dask cluster and
-    come back here to be written (:mod:`vict_mc.distributed`); without it, in this process."""
+    come back here to be written (:mod:`vict_mc.distributed`); without it, in this process,
+    with ``build_workers`` processes (default :func:`default_build_workers`) building the
+    next chunks while the kernel runs."""
     check(study)
     if chunk_size is not None and chunk_size < 1:
         raise StudyError(study.path, "chunk_size", f"expected >= 1, got {chunk_size}")
+    if build_workers is not None and build_workers < 1:
+        raise StudyError(study.path, "build_workers", f"expected >= 1, got {build_workers}")
     out = Path(out)
     chunk = _prepare(out, study, chunk_size or study.chunk_size or DEFAULT_CHUNK, restart)
     dataset = out / "instances.parquet"
@@ -112,7 +127,8 @@ def run(study: Study, out: Path, *, chunk_size: int | None = None, threads: int 
     else:
         threads = runtime.init(threads)
         meta = _metadata(study, threads)
-        for c, idx, built in _prefetched_builds(study, todo):
+        workers = build_workers or default_build_workers()
+        for c, idx, built in _prefetched_builds(study, todo, workers):
             write_chunk(compute_chunk(study, idx, threads, built), out, c, meta)
             bar.update(len(idx))
     bar.close()
@@ -133,26 +149,27 @@ def build_chunk(study: Study, idx: range) -> list[Built]:
     return [build(study, i) for i in idx]
 
 
-def _prefetched_builds(study: Study, todo: dict[int, range]):
-    """(c, idx, built) for the chunks to do, in order; chunk c + 1 is built in a second process
-    while the caller runs chunk c's kernel. Building takes about a third of a Monte-Carlo run's
-    CPU time and one core; overlapped with the kernel, the run's wall time is about the sum of
-    the two's CPU time over the cores. The first chunk is built here, while that process starts
-    (a second or so of imports) and builds the second one."""
+def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
+    """(c, idx, built) for the chunks to do, in order; chunks c + 1 .. c + workers are built in
+    ``workers`` other processes while the caller runs chunk c's kernel. Building takes about
+    half of a Monte-Carlo run's CPU time; overlapped with the kernel, the run's wall time is
+    about the sum of the two's CPU time over the cores. The first chunk is built here, while
+    those processes start (a second or so of imports) and build the next ones."""
     items = list(todo.items())
     if len(items) < 2:
         for c, idx in items:
             yield c, idx, build_chunk(study, idx)
         return
+    workers = min(workers, len(items) - 1)
     ctx = multiprocessing.get_context("spawn")  # not fork: this process runs Taichi's threads
-    with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
-        nxt = pool.submit(build_chunk, study, items[1][1])
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        pending = deque(pool.submit(build_chunk, study, idx) for _, idx in items[1 : 1 + workers])
         c, idx = items[0]
         yield c, idx, build_chunk(study, idx)
         for k in range(1, len(items)):
-            built = nxt.result()
-            if k + 1 < len(items):
-                nxt = pool.submit(build_chunk, study, items[k + 1][1])
+            built = pending.popleft().result()
+            if k + workers < len(items):
+                pending.append(pool.submit(build_chunk, study, items[k + workers][1]))
             yield items[k][0], items[k][1], built
 
 
