@@ -209,10 +209,13 @@ def linearised_system(model: Model, hertz_stiffness: float):
     return _linear_system(model.car, model.supports, model.Y, model.omega2, Yw, hertz_stiffness)
 
 
-def _linear_system(car: HalfCar, sup: Supports, Y: np.ndarray, omega2: np.ndarray, Yw: np.ndarray, kH: float):
+def _linear_system(
+    car: HalfCar, sup: Supports, Y: np.ndarray, omega2: np.ndarray, Yw: np.ndarray, kH: float, track=None
+):
+    """``track``: :func:`track_matrices` of (sup, Y, omega2), if computed already."""
     K, N = Y.shape[1], sup.n
     n = N_VEH + K + 2 * N
-    Mt, Ct, Kt = track_matrices(sup, Y, omega2)
+    Mt, Ct, Kt = track_matrices(sup, Y, omega2) if track is None else track
     Cv, Kv = vehicle_matrices(car)
     M = np.concatenate([car.masses, Mt])
     C, Kmat = np.zeros((n, n)), np.zeros((n, n))
@@ -303,18 +306,23 @@ def amplification_matrix(M, C, K, dt: float, psi: float = 0.5, phi: float = 0.5)
     )
 
 
-def static_track(sup: Supports, Y: np.ndarray, omega2: np.ndarray, f: np.ndarray) -> np.ndarray:
+def static_track(sup: Supports, Y: np.ndarray, omega2: np.ndarray, f: np.ndarray, track=None) -> np.ndarray:
     """Static track displacements [q | Zs | Zb] under modal loads f.
 
     A voided sleeper (gap > 0) takes ballast force Kb (Zs - Zb - gap) only while
     Zs - Zb > gap: the contact set is found by iterating linear solves until it repeats.
+    ``track``: :func:`track_matrices` of (sup, Y, omega2), if computed already (the stiffness
+    while every sleeper bears on the ballast).
     """
     K, N = Y.shape[1], sup.n
     voided = sup.gap > 0
     active = np.zeros(N, dtype=bool)
     for _ in range(N + 2):
-        kb = np.where(voided & ~active, 0.0, sup.Kb)
-        _, _, Kt = track_matrices(sup, Y, omega2, Kb=kb)
+        off = voided & ~active
+        if track is not None and not off.any():
+            Kt = track[2]
+        else:
+            _, _, Kt = track_matrices(sup, Y, omega2, Kb=np.where(off, 0.0, sup.Kb))
         rhs = f.copy()
         pre = np.where(voided & active, sup.Kb * sup.gap, 0.0)  # the spring's preload
         rhs[K : K + N] += pre
@@ -327,14 +335,15 @@ def static_track(sup: Supports, Y: np.ndarray, omega2: np.ndarray, f: np.ndarray
     raise RuntimeError("static contact set of the voided sleepers did not settle")
 
 
-def static_state(car: HalfCar, sup: Supports, Y, omega2, Yw, P0: float, G: float, z0_start) -> np.ndarray:
+def static_state(car: HalfCar, sup: Supports, Y, omega2, Yw, P0: float, G: float, z0_start, track=None) -> np.ndarray:
     """Static equilibrium under gravity with every wheel load at P0 (track self-weight left out).
 
-    ``Yw`` are the mode shapes at the wheels (4, K), ``z0_start`` the irregularity under them."""
+    ``Yw`` are the mode shapes at the wheels (4, K), ``z0_start`` the irregularity under them,
+    ``track`` as in :func:`static_track`."""
     K, N = Y.shape[1], sup.n
     f = np.zeros(K + 2 * N)
     f[:K] = P0 * Yw.sum(axis=0)
-    xt = static_track(sup, Y, omega2, f)
+    xt = static_track(sup, Y, omega2, f, track)
     zr_w = Yw @ xt[:K]
     Zw = zr_w + z0_start + G * P0 ** (2.0 / 3.0)
     F1 = P0 - car.Mw * G_ACC  # primary spring force (compression)
@@ -381,9 +390,10 @@ def _assemble(case: Case) -> Model:
     v, G, P0 = case.vehicle.v, case.contact.G, case.vehicle.P0
     offsets = np.array(case.vehicle.wheel_offsets)
     z0_start = np.array([irr.z0_of_wheel(case.irregularities, np.zeros(1), j + 1, offsets[j])[0] for j in range(4)])
-    X0 = static_state(car, supports, Y, omega2, Yw0, P0, G, z0_start)
+    track = track_matrices(supports, Y, omega2)  # once, for the statics and the stable step
+    X0 = static_state(car, supports, Y, omega2, Yw0, P0, G, z0_start, track)
     kH = hertz_stiffness(G, case.solver.hertz_load_factor * P0)
-    dt, dt_stable = _time_step(case, _linear_system(car, supports, Y, omega2, Yw0, kH))
+    dt, dt_stable = _time_step(case, _linear_system(car, supports, Y, omega2, Yw0, kH, track))
     n_steps = math.ceil(run / v / dt - 1e-9)
     travel = v * np.arange(n_steps + 1) * dt
     z0 = np.stack([irr.z0_of_wheel(case.irregularities, travel, j + 1, offsets[j]) for j in range(4)])
