@@ -244,7 +244,11 @@ def stable_step(M: np.ndarray, C: np.ndarray, K: np.ndarray, psi: float = 0.5, p
     found by bisection. With damping this lies well below 2/ω_max (MODEL.md §6); tests check
     it against the spectral radius of the amplification matrix.
     """
-    a, b, Ks, Cs = _stability_pencil(M, C, K, psi, phi)
+    return _limit(*_stability_pencil(M, C, K, psi, phi))
+
+
+def _limit(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray) -> float:
+    """stable_step's bisection on the pencil of :func:`_stability_pencil`."""
     work = np.empty(Ks.shape, order="F")
 
     def definite(dt: float) -> bool:
@@ -418,13 +422,14 @@ def _time_step(case: Case, system) -> tuple[float, float | None]:
     of :func:`stable_step` runs only when the limit itself sets dt or a user dt is refused.
     """
     sol = case.solver
+    pencil = _stability_pencil(*system, sol.psi, sol.phi)  # one pencil for the check and the limit
     if sol.dt is None:
-        if is_stable(*system, sol.dt_max / sol.dt_safety, sol.psi, sol.phi):
+        if _definite(*pencil, sol.dt_max / sol.dt_safety):
             return sol.dt_max, None
-        dt_stable = stable_step(*system, sol.psi, sol.phi)
+        dt_stable = _limit(*pencil)
         return min(sol.dt_safety * dt_stable, sol.dt_max), dt_stable
-    if not is_stable(*system, sol.dt, sol.psi, sol.phi):
-        dt_stable = stable_step(*system, sol.psi, sol.phi)
+    if not _definite(*pencil, sol.dt):
+        dt_stable = _limit(*pencil)
         raise ParameterError(
             "solver.dt",
             f"dt = {sol.dt:.4g} s is above the stable limit {dt_stable:.4g} s of this model "
