@@ -7,15 +7,21 @@
  * (needs an AVX-512 CPU). Prints µs a pass, best of 100 rounds of 1000 passes, for: the table
  * read alone (the bandwidth from L2), the dot products alone, the axpys alone, the two per
  * block of 4 rows (the kernel's pass), the same with the next block's rows prefetched during
- * the axpy, and the kernel's pass on arrays 16 bytes past a cache line (where NumPy's large
- * arrays start). Quoted in reports/performance.md.
+ * the axpy, the kernel's pass on arrays 16 bytes past a cache line (where NumPy's large
+ * arrays start), and a scalar loop over 19 rows (the support loop's loads and stores) alone and
+ * after the pass (does the pass evict the rest of the step's data?). Quoted in
+ * reports/performance.md.
+ *
+ * Compiled with -DRUNTIME_N, the row length is read from the command line (`/tmp/modal_pass
+ * 128`), so the compiler cannot fold it into the loops; without, it folds the constant (as
+ * Taichi does with the kernel's template arguments since the fourth session).
  */
 #include <immintrin.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
 
-static int N = 128; /* row length (padded sleepers); a variable, as in the kernel */
+static int N = 128; /* row length (padded sleepers); never written unless RUNTIME_N: a constant */
 enum { K = 256, REPS = 1000, ROUNDS = 100 };
 
 static double now(void) {
@@ -133,8 +139,15 @@ static void time_pass(const char *name, int what, size_t offset) {
         printf("%-44s %5.2f µs a pass, %5.1f GFLOP/s\n", name, us, flops / us / 1e3);
 }
 
-int main(void) {
-    printf("one thread, %d x %d float64 table\n", N, K);
+int main(int argc, char **argv) {
+#ifdef RUNTIME_N
+    N = argc > 1 ? atoi(argv[1]) : 128; /* a multiple of 16 */
+    const char *how = "read at run time";
+#else
+    (void)argc, (void)argv;
+    const char *how = "a compile-time constant";
+#endif
+    printf("one thread, %d x %d float64 table, row length %s\n", N, K, how);
     time_pass("the table read alone (the L2 stream)", READ, 0);
     time_pass("dot products alone", DOT, 0);
     time_pass("axpys alone", AXPY, 0);
