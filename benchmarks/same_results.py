@@ -1,0 +1,106 @@
+"""Are this tree's results bit for bit those of another revision? And how long do builds take?
+
+Run: ``python benchmarks/same_results.py --base REV [--instances 40]`` (about a minute). Checks
+REV out into a temporary git worktree; in each tree, in its own process, builds the first
+instances of the Monte-Carlo studies (``studies/mc_*.toml``) and the representative model of
+``vict-mc bench`` at two sizes, runs them through the kernel, and saves the built models'
+initial states and time steps and the kernel's histories, running metrics and force windows.
+Prints whether every array is equal to the last bit (else the largest difference relative to
+the array's largest value) and each tree's build time an instance. For kernel or assembly
+changes that should leave the numbers alone; quoted in reports/performance.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDIES = ("mc_random_track", "mc_p1p2_risk", "mc_sobol")
+
+_PROBE = """
+import sys, time, tomllib
+from pathlib import Path
+import numpy as np
+from vict_mc import bench, runner
+from vict_mc.engine.batch import run_models
+from vict_mc.study import parse_study
+
+n, out, arrays, models, build_s = int(sys.argv[1]), sys.argv[2], {}, [], 0.0
+for name in sys.argv[3:]:
+    path = Path("studies") / f"{name}.toml"
+    text = path.read_text()
+    study = parse_study(tomllib.loads(text), path, text)
+    runner.build_chunk(study, range(1))  # imports and caches, untimed
+    t0 = time.perf_counter()
+    built = runner.build_chunk(study, range(min(n, study.n_instances)))
+    build_s += time.perf_counter() - t0
+    for b in built:
+        if b.model is not None:
+            key = f"{name}[{b.instance.index}]"
+            arrays[key + ".X0"], arrays[key + ".dt"] = b.model.X0, np.array([b.model.dt])
+            models.append((key, b.model))
+models += [(f"bench{rail:.0f}m", bench.representative_model(rail, 300)) for rail in (24.0, 66.0)]
+for (key, _), raw in zip(models, run_models([m for _, m in models])):
+    arrays[key + ".hist"], arrays[key + ".met"], arrays[key + ".windows"] = raw.hist, raw.met, raw.windows
+arrays["build_s_per_instance"] = np.array([build_s / (len(models) - 2)])
+np.savez(out, **arrays)
+"""
+
+
+def _probe(src: Path, n: int, out: Path) -> dict[str, np.ndarray]:
+    env = dict(os.environ, PYTHONPATH=str(src), VICT_MC_CACHE=str(src / ".bench-cache"))
+    subprocess.run([sys.executable, "-c", _PROBE, str(n), str(out), *STUDIES], env=env, cwd=src, check=True,
+                   capture_output=True)  # fmt: skip
+    with np.load(out) as data:
+        return dict(data)
+
+
+def _difference(a: np.ndarray, b: np.ndarray) -> float:
+    """0 for equal to the last bit (NaN where both are NaN), else max |a - b| / max |b|."""
+    if a.shape == b.shape and np.array_equal(a, b, equal_nan=True):
+        return 0.0
+    if a.shape != b.shape:
+        return np.inf
+    scale = np.nanmax(np.abs(b)) or 1.0
+    return float(np.nanmax(np.abs(a - b)) / scale)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", required=True, help="the revision to compare with")
+    ap.add_argument("--instances", type=int, default=40, help="instances of each study")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(tmp) / "base"
+        subprocess.run(["git", "worktree", "add", "--detach", str(base), args.base], cwd=ROOT, check=True,
+                       capture_output=True)  # fmt: skip
+        try:
+            old = _probe(base, args.instances, Path(tmp) / "base.npz")
+            new = _probe(ROOT, args.instances, Path(tmp) / "this.npz")
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT, check=True)
+    timing = "build_s_per_instance"
+    keys = sorted((set(old) | set(new)) - {timing})
+    missing = [k for k in keys if k not in old or k not in new]
+    diffs = {k: _difference(new[k], old[k]) for k in keys if k not in missing}
+    worst = max(diffs, key=diffs.get)
+    same = not missing and diffs[worst] == 0.0
+    n_models = sum(k.endswith(".hist") for k in keys)
+    print(f"{len(diffs)} arrays compared (the kernel's outputs of {n_models} models, and the built states)")
+    if same:
+        print(f"bit for bit the same as {args.base}")
+    else:
+        print(f"NOT the same as {args.base}: largest relative difference {diffs[worst]:.3g} in {worst}"
+              + (f"; only in one tree: {missing[:5]}" if missing else ""))  # fmt: skip
+    print(f"build: {1e3 * old[timing][0]:.2f} ms an instance at {args.base}, {1e3 * new[timing][0]:.2f} ms here")
+
+
+if __name__ == "__main__":
+    main()
