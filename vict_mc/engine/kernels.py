@@ -25,12 +25,13 @@ products, the advance of the rail, sleepers, ballast and modes) are therefore ve
 variables only, so they get st and Y by address; and Taichi does not know that they write st,
 so after each call that does, the kernel stores at the fence (an index Taichi cannot analyse)
 before it reads st again (tests/test_vecops.py shows the stale read it prevents). The scalar
-loops left (supports, contact, recording) are arranged for few stores and read-backs. The
-padded sizes Np and Kp are template arguments, one compiled kernel per size: as constants they
-fold into every offset and into the primitives' trip counts once Taichi inlines them (the step
-took 9 % fewer cycles, mostly in the support loop). The
-mode-shape table may be float32 or float64 (``solver.mode_table``); it is widened to float64
-on load, so all arithmetic is float64.
+loops left (supports, contact, recording) are arranged for few stores and read-backs.
+
+The padded sizes Np and Kp are template arguments, one compiled kernel per size: as constants
+they fold into every offset and into the primitives' trip counts once Taichi inlines them (the
+step took 9 % fewer cycles, mostly in the support loop). The mode-shape table may be float32
+or float64 (``solver.mode_table``); it is widened to float64 on load, so all arithmetic is
+float64.
 """
 
 from pathlib import Path
