@@ -268,11 +268,6 @@ def _limit(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray) -> float:
     return lo
 
 
-def is_stable(M: np.ndarray, C: np.ndarray, K: np.ndarray, dt: float, psi: float = 0.5, phi: float = 0.5) -> bool:
-    """Whether dt is below the stable limit of :func:`stable_step` (one Cholesky factorisation)."""
-    return _definite(*_stability_pencil(M, C, K, psi, phi), dt)
-
-
 def _stability_pencil(M, C, K, psi: float, phi: float):
     """a, b and the mass-scaled Ks, Cs of the matrix I - a dt² Ks - b dt Cs (see stable_step)."""
     Mh = 1.0 / np.sqrt(M)
@@ -418,7 +413,7 @@ def _assemble(case: Case) -> Model:
 def _time_step(case: Case, system) -> tuple[float, float | None]:
     """The time step, and the stable limit if it had to be computed (else None).
 
-    One Cholesky factorisation shows that a step is stable (:func:`is_stable`); the bisection
+    One Cholesky factorisation of the stability pencil shows that a step is stable; the bisection
     of :func:`stable_step` runs only when the limit itself sets dt or a user dt is refused.
     """
     sol = case.solver
