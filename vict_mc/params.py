@@ -231,11 +231,12 @@ class Solver:
     mode_table: str = "float64"
     """Precision in which the kernel stores the rail's mode shapes at the sleepers, Y_k(x_i):
     "float64" or "float32". The two products with this table dominate each step and stream it
-    from cache; float32 halves those bytes (about 1.25x the throughput at 500 DOF,
-    reports/performance.md). The model then uses the rounded table throughout (static state,
-    stable step, kernel), so it is exactly a model whose sleeper mode shapes differ from the
-    sines by < 6e-8 relative: P1 and P2 change by ~1e-8 (tests/test_mode_table.py). State and
-    arithmetic stay float64."""
+    from cache; float32 halves those bytes, but widening them costs more than the cache traffic
+    it saves: since the fourth session's kernel, float32 runs at about 0.75x the throughput of
+    float64 at 500 DOF (reports/performance.md). It halves the table's memory. The model then
+    uses the rounded table throughout (static state, stable step, kernel), so it is exactly a
+    model whose sleeper mode shapes differ from the sines by < 6e-8 relative: P1 and P2 change
+    by ~1e-8 (tests/test_mode_table.py). State and arithmetic stay float64."""
 
     def __post_init__(self) -> None:
         if self.dt is not None:
