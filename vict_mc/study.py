@@ -167,8 +167,14 @@ class Study:
         return pd.DataFrame(cols)
 
     def inputs(self, i: int) -> dict[str, Any]:
-        table = self.design_table  # column by column: a row would upcast integers to floats
-        return {k: _plain(table[k].iat[i]) for k in table.columns if k != "instance"}
+        return {k: _plain(col[i]) for k, col in self._design_columns.items()}
+
+    @cached_property
+    def _design_columns(self) -> dict[str, np.ndarray]:
+        # column by column: a row would upcast integers to floats; arrays, as pandas' per-cell
+        # access costs more than the rest of reading an instance's inputs
+        table = self.design_table
+        return {k: table[k].to_numpy() for k in table.columns if k != "instance"}
 
     def resolved(self, point: dict[str, Any] | None = None) -> dict[str, Any]:
         """The base parameters with some dotted paths set."""
