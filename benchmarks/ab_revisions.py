@@ -14,10 +14,9 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from worktree import ROOT, worktree
 
 
 def _bench(src: Path, extra: list[str]) -> dict:
@@ -33,29 +32,23 @@ def main() -> None:
     ap.add_argument("--base", default="6b160eb", help="the revision to compare with (default: before FMA)")
     ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "base"
-        subprocess.run(["git", "worktree", "add", "--detach", str(base), args.base], cwd=ROOT, check=True,
-                       capture_output=True)  # fmt: skip
-        try:
-            variants = {f"{args.base} (float64)": (base, []), "this tree, float64 table": (ROOT, []),
-                        "this tree, float32 table": (ROOT, ["--mode-table", "float32"])}  # fmt: skip
-            best: dict[str, dict] = {}
-            for r in range(args.rounds):
-                for name, (src, extra) in variants.items():
-                    res = _bench(src, extra)
-                    if name not in best or res["instance_steps_per_s"] > best[name]["instance_steps_per_s"]:
-                        best[name] = res
-                    print(f"round {r + 1}: {name:28s} {res['instance_steps_per_s']:.3e} instance-steps/s, "
-                          f"DGEMM {res['dgemm_gflops']:.0f} GFLOP/s", flush=True)  # fmt: skip
-            print("\nbest of the rounds:")
-            for name, res in best.items():
-                share = 100 * res["kernel_share_of_dgemm"]
-                print(f"{name:28s} {res['instance_steps_per_s']:.3e} instance-steps/s, "
-                      f"{res['kernel_gflops']:.1f} GFLOP/s, {share:.0f} % of that run's DGEMM "
-                      f"({res['dgemm_gflops']:.0f} GFLOP/s)")  # fmt: skip
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT, check=True)
+    best: dict[str, dict] = {}
+    with worktree(args.base) as base:
+        variants = {f"{args.base} (float64)": (base, []), "this tree, float64 table": (ROOT, []),
+                    "this tree, float32 table": (ROOT, ["--mode-table", "float32"])}  # fmt: skip
+        for r in range(args.rounds):
+            for name, (src, extra) in variants.items():
+                res = _bench(src, extra)
+                if name not in best or res["instance_steps_per_s"] > best[name]["instance_steps_per_s"]:
+                    best[name] = res
+                print(f"round {r + 1}: {name:28s} {res['instance_steps_per_s']:.3e} instance-steps/s, "
+                      f"DGEMM {res['dgemm_gflops']:.0f} GFLOP/s", flush=True)  # fmt: skip
+    print("\nbest of the rounds:")
+    for name, res in best.items():
+        share = 100 * res["kernel_share_of_dgemm"]
+        print(f"{name:28s} {res['instance_steps_per_s']:.3e} instance-steps/s, "
+              f"{res['kernel_gflops']:.1f} GFLOP/s, {share:.0f} % of that run's DGEMM "
+              f"({res['dgemm_gflops']:.0f} GFLOP/s)")  # fmt: skip
 
 
 if __name__ == "__main__":

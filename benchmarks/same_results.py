@@ -20,8 +20,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from worktree import ROOT, worktree
 
-ROOT = Path(__file__).resolve().parents[1]
 STUDIES = ("mc_random_track", "mc_p1p2_risk", "mc_sobol")
 
 _PROBE = """
@@ -77,15 +77,9 @@ def main() -> None:
     ap.add_argument("--base", required=True, help="the revision to compare with")
     ap.add_argument("--instances", type=int, default=40, help="instances of each study")
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "base"
-        subprocess.run(["git", "worktree", "add", "--detach", str(base), args.base], cwd=ROOT, check=True,
-                       capture_output=True)  # fmt: skip
-        try:
-            old = _probe(base, args.instances, Path(tmp) / "base.npz")
-            new = _probe(ROOT, args.instances, Path(tmp) / "this.npz")
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT, check=True)
+    with worktree(args.base) as base, tempfile.TemporaryDirectory() as tmp:
+        old = _probe(base, args.instances, Path(tmp) / "base.npz")
+        new = _probe(ROOT, args.instances, Path(tmp) / "this.npz")
     timing = "build_s_per_instance"
     keys = sorted((set(old) | set(new)) - {timing})
     missing = [k for k in keys if k not in old or k not in new]
