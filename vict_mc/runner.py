@@ -294,20 +294,35 @@ def _history_frame(instance: int, raw: RawResult) -> pd.DataFrame:
     return pd.DataFrame(cols)
 
 
-def estimate(study: Study, first: Model) -> dict:
-    """What a run would take: instance-steps, memory per chunk, and a time estimate from a
-    short timed run of the first instance (compile excluded)."""
+def estimate(study: Study, first: Model, build_workers: int | None = None) -> dict:
+    """What a run would take here: instance-steps, memory per chunk, and a time estimate from
+    a short timed batch of the first instance (compile excluded) and a timed build of one.
+
+    The estimate is the kernel's time plus the build's over the build processes (on 2 cores
+    the two compete for the cores, so their times add up more or less). It is rough: for
+    ``studies/mc_random_track.toml`` at 1024 instances, chunks of 16, it said 19-29 s on this
+    2-core machine, and the run took 20 s."""
     import dataclasses
     import time
 
     steps = first.n_steps * study.n_instances
-    short = dataclasses.replace(first, n_steps=min(first.n_steps, 300), z0=first.z0[:, :301])
+    n = min(first.n_steps, 2000)  # long enough that packing a launch is a small part of it
+    short = dataclasses.replace(first, n_steps=n, z0=first.z0[:, : n + 1])
+    batch = 4 * runtime.default_threads()  # a few instances a thread, as in a chunk
     run_models([short])
     t0 = time.perf_counter()
-    run_models([short] * 4)
-    per_step = (time.perf_counter() - t0) / (4 * short.n_steps)  # 4 instances share the threads
+    run_models([short] * batch)
+    per_step = (time.perf_counter() - t0) / (batch * n)
+    some = range(1, min(5, study.n_instances))  # instances differ (bisection or not): a few
+    t0 = time.perf_counter()
+    for i in some:
+        build(study, i)
+    per_build = (time.perf_counter() - t0) / max(len(some), 1)
+    build_s = per_build * study.n_instances / (build_workers or default_build_workers())
     return {
         "instance_steps": steps,
         "memory_per_instance_MB": memory_per_instance(first, first.case.histories.enabled) / 1e6,
-        "estimated_s": steps * per_step,
+        "kernel_s": steps * per_step,
+        "build_s": build_s,
+        "estimated_s": steps * per_step + build_s,
     }
