@@ -111,7 +111,7 @@ def run(study: Study, out: Path, *, chunk_size: int | None = None, threads: int 
     if chunk_size is not None and chunk_size < 1:
         raise StudyError(study.path, "chunk_size", f"expected >= 1, got {chunk_size}")
     if build_workers is not None and build_workers < 1:
-        raise StudyError(study.path, "build_workers", f"expected >= 1, got {build_workers}")
+        raise ValueError(f"build_workers: expected >= 1, got {build_workers}")
     out = Path(out)
     chunk = _prepare(out, study, chunk_size or study.chunk_size or DEFAULT_CHUNK, restart)
     dataset = out / "instances.parquet"
@@ -294,9 +294,9 @@ def _history_frame(instance: int, raw: RawResult) -> pd.DataFrame:
     return pd.DataFrame(cols)
 
 
-def estimate(study: Study, first: Model, build_workers: int | None = None) -> dict:
+def estimate(study: Study, first: Model) -> dict:
     """What a run would take here: instance-steps, memory per chunk, and a time estimate from
-    a short timed batch of the first instance (compile excluded) and a timed build of one.
+    a short timed batch of the first instance (compile excluded) and timed builds of a few.
 
     The estimate is the kernel's time plus the build's over the build processes (on 2 cores
     the two compete for the cores, so their times add up more or less). It is rough: for
@@ -313,12 +313,12 @@ def estimate(study: Study, first: Model, build_workers: int | None = None) -> di
     t0 = time.perf_counter()
     run_models([short] * batch)
     per_step = (time.perf_counter() - t0) / (batch * n)
-    some = range(1, min(5, study.n_instances))  # instances differ (bisection or not): a few
+    some = range(min(4, study.n_instances))  # instances differ (bisection or not): a few
     t0 = time.perf_counter()
     for i in some:
         build(study, i)
-    per_build = (time.perf_counter() - t0) / max(len(some), 1)
-    build_s = per_build * study.n_instances / (build_workers or default_build_workers())
+    per_build = (time.perf_counter() - t0) / len(some)
+    build_s = per_build * study.n_instances / default_build_workers()
     return {
         "instance_steps": steps,
         "memory_per_instance_MB": memory_per_instance(first, first.case.histories.enabled) / 1e6,

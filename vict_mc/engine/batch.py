@@ -142,7 +142,6 @@ def _pack(m: Model, b, ip, vp, st, Y, z0, Yp, met, hist_on) -> None:
     sup, car, sol = m.supports, m.car, m.case.solver
     P = len(m.probes_x)
     ip[b, L.IP_N], ip[b, L.IP_K], ip[b, L.IP_T] = N, K, T
-    ip[b, L.IP_NP], ip[b, L.IP_KP] = Np, Kp
     ip[b, L.IP_EVERY] = sol.output_every
     ip[b, L.IP_HIST] = int(m.case.histories.enabled and hist_on)
     ip[b, L.IP_MON0], ip[b, L.IP_MON1] = m.monitor

@@ -21,11 +21,9 @@ def padded(n: int) -> int:
 # integer parameters ip[b, :]
 IP_N, IP_K, IP_T, IP_EVERY, IP_HIST, IP_MON0, IP_MON1, IP_NPROBE = range(8)
 IP_WIN = 8  # 4 values: first step of each wheel's full-rate force window (-1: none)
-# padded N and K (the kernel takes them as compile-time constants; here for inspection), and
-# the offsets into st and Y
-IP_NP, IP_KP, IP_ST, IP_Y = 12, 13, 14, 15
-IP_FENCE = 16  # index into st of the instance's fence slot (kernels._modal_pass)
-IP_PROBE = 17  # P values: nearest sleeper of each probe
+IP_ST, IP_Y = 12, 13  # offsets into st and Y (the padded N and K are the kernel's template arguments)
+IP_FENCE = 14  # index into st of the instance's fence slot (kernels._modal_pass)
+IP_PROBE = 15  # P values: nearest sleeper of each probe
 IP_BASE = IP_PROBE
 
 # float parameters vp[b, :] (half-car masses, per-side suspension, SI)
