@@ -1,8 +1,10 @@
 """Where building an instance goes: cProfile of ``runner.build_chunk`` on a study's instances.
 
-Run: ``python benchmarks/build_profile.py [--study studies/mc_random_track.toml] [--instances 64]``
-(a few seconds). Prints the build time an instance without and with the profiler, then the
-profile's functions by cumulative time. Quoted in reports/performance.md.
+Run: ``python benchmarks/build_profile.py [--study studies/mc_random_track.toml] [--instances 64]
+[--metrics]`` (a few seconds). Prints the build time an instance without and with the profiler,
+then the profile's functions by cumulative time. With ``--metrics``, the same for what the run's
+process does with an instance after the kernel (its metrics row: P1, P2, ...) instead. Quoted
+in reports/performance.md.
 """
 
 from __future__ import annotations
@@ -23,11 +25,15 @@ def main() -> None:
     ap.add_argument("--study", type=Path, default=Path("studies/mc_random_track.toml"))
     ap.add_argument("--instances", type=int, default=64)
     ap.add_argument("--rows", type=int, default=25, help="functions listed")
+    ap.add_argument("--metrics", action="store_true", help="profile the metrics rows instead of the build")
     args = ap.parse_args()
     text = args.study.read_text()
     study = parse_study(tomllib.loads(text), args.study, text)
     n = min(args.instances, study.n_instances - 1)
     runner.build_chunk(study, range(1))  # imports and caches, untimed
+    if args.metrics:
+        _profile_metrics(study, n, args.rows)
+        return
     t0 = time.perf_counter()
     runner.build_chunk(study, range(1, n + 1))
     plain = (time.perf_counter() - t0) / n
@@ -37,6 +43,30 @@ def main() -> None:
     profiled = (time.perf_counter() - t0) / n
     print(f"{args.study}: {n} instances, {1e3 * plain:.2f} ms an instance ({1e3 * profiled:.2f} under the profiler)")
     pstats.Stats(profile).sort_stats("cumulative").print_stats(args.rows)
+
+
+def _profile_metrics(study, n: int, rows: int) -> None:
+    from vict_mc.engine import runtime
+    from vict_mc.engine.batch import run_models
+
+    built = [b for b in runner.build_chunk(study, range(1, n + 1)) if b.model is not None]
+    raws = run_models([b.model for b in built], runtime.init(None))
+    pairs = list(zip(built, raws, strict=True))
+
+    def rows_of():
+        return [runner._row(b, r) for b, r in pairs]
+
+    t0 = time.perf_counter()
+    rows_of()  # the first pass fills the filter design cache, as the run's first chunk does
+    first = (time.perf_counter() - t0) / len(pairs)
+    t0 = time.perf_counter()
+    rows_of()
+    again = (time.perf_counter() - t0) / len(pairs)
+    profile = cProfile.Profile()
+    profile.runcall(rows_of)
+    print(f"{study.path}: {len(pairs)} instances' metrics rows, {1e3 * first:.2f} ms an instance "
+          f"({1e3 * again:.2f} ms again, the filter designs cached)")  # fmt: skip
+    pstats.Stats(profile).sort_stats("cumulative").print_stats(rows)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@ Run: ``python benchmarks/same_results.py --base REV [--instances 40]`` (about a 
 REV out into a temporary git worktree; in each tree, in its own process, builds the first
 instances of the Monte-Carlo studies (``studies/mc_*.toml``) and the representative model of
 ``vict-mc bench`` at two sizes, runs them through the kernel, and saves the built models'
-initial states and time steps and the kernel's histories, running metrics and force windows.
+initial states and time steps, the kernel's histories, running metrics and force windows, and
+the metrics table's values.
 Prints whether every array is equal to the last bit (else the largest difference relative to
 the array's largest value) and each tree's build time an instance. For kernel or assembly
 changes that should leave the numbers alone; quoted in reports/performance.md.
@@ -28,7 +29,7 @@ _PROBE = """
 import sys, time, tomllib
 from pathlib import Path
 import numpy as np
-from vict_mc import bench, runner
+from vict_mc import bench, metrics, runner
 from vict_mc.engine.batch import run_models
 from vict_mc.study import parse_study
 
@@ -49,6 +50,8 @@ for name in sys.argv[3:]:
 models += [(f"bench{rail:.0f}m", bench.representative_model(rail, 300)) for rail in (24.0, 66.0)]
 for (key, _), raw in zip(models, run_models([m for _, m in models])):
     arrays[key + ".hist"], arrays[key + ".met"], arrays[key + ".windows"] = raw.hist, raw.met, raw.windows
+    if not key.startswith("bench"):  # the metrics table's values (P1, P2, ...)
+        arrays[key + ".metrics"] = np.array([float(v) for v in metrics.instance_metrics(raw).values()])
 arrays["build_s_per_instance"] = np.array([build_s / (len(models) - 2)])
 np.savez(out, **arrays)
 """
@@ -87,7 +90,7 @@ def main() -> None:
     worst = max(diffs, key=diffs.get)
     same = not missing and diffs[worst] == 0.0
     n_models = sum(k.endswith(".hist") for k in keys)
-    print(f"{len(diffs)} arrays compared (the kernel's outputs of {n_models} models, and the built states)")
+    print(f"{len(diffs)} arrays compared (the kernel's outputs of {n_models} models, the built states, the metrics)")
     if same:
         print(f"bit for bit the same as {args.base}")
     else:

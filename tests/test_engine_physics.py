@@ -101,6 +101,33 @@ def test_stable_step_is_where_the_spectral_radius_crosses_one():
     assert m.dt_stable < 0.9 * 2 / w_max
 
 
+@pytest.mark.parametrize(
+    "solver",
+    [
+        Solver(margin_m=3.0),
+        Solver(margin_m=3.0, modes=60, hertz_load_factor=1.0),
+        Solver(margin_m=3.0, psi=0.1, phi=0.5),  # a = psi - phi/2 < 0: not monotone, no shortcuts
+    ],
+)
+def test_stable_limit_with_shortcuts_is_the_plain_bisections(solver, monkeypatch):
+    """The shortcuts answer as a factorisation at each dt would, so the bisection's limit is bit
+    for bit the same, with fewer than half the factorisations where they apply."""
+    from vict_mc import model
+
+    m = assemble(make_case(solver=solver))
+    kH = hertz_stiffness(m.G, solver.hertz_load_factor * m.P0)
+    pencil = model._stability_pencil(*linearised_system(m, kH), solver.psi, solver.phi)
+    made, cls = [], model._Definiteness
+    monkeypatch.setattr(model, "_Definiteness", lambda *args: made.append(cls(*args)) or made[-1])
+    limits = [model._limit(*pencil, shortcuts=s) for s in (False, True)]
+    assert limits[1] == limits[0]
+    slow, fast = (d.factorisations for d in made)
+    assert fast < slow / 2 if pencil[0] >= 0 else fast == slow
+    fast, slow = cls(*pencil), cls(*pencil, False)
+    dts = limits[0] * np.concatenate([np.linspace(0.2, 1.8, 41), [1 - 1e-6, 1 + 1e-5, 1.0]])
+    assert [fast(dt) for dt in dts] == [slow(dt) for dt in dts]
+
+
 @pytest.mark.parametrize("dt_max", [3.5e-5, 1e-4])  # dt_max sets dt; the stable limit sets dt
 def test_automatic_dt_is_the_smaller_of_safety_times_limit_and_dt_max(dt_max):
     m = assemble(make_case(solver=Solver(margin_m=3.0, dt_max=dt_max)))

@@ -56,6 +56,7 @@ of the synthetic test force about 1.2 kN low.)
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -108,19 +109,31 @@ def lowpass_zero_phase(force: np.ndarray, dt: float, cutoff_hz: float, order: in
     nyquist = 0.5 / dt
     if not (math.isfinite(cutoff_hz) and 0 < cutoff_hz < nyquist):
         raise ValueError(f"cutoff_hz: expected 0 < cut-off < Nyquist frequency {nyquist:.6g} Hz, got {cutoff_hz!r}")
-    sos = signal.butter(order, cutoff_hz, btype="low", fs=1.0 / dt, output="sos")
-    n_pad = edge_pad_length(order, cutoff_hz, dt)
+    sos, n_pad = _lowpass_design(order, float(cutoff_hz), dt)
     padded = np.pad(x, n_pad, mode="edge")
     # padtype=None: no further padding; sosfiltfilt still starts each pass in the steady state
     # of its first sample, which the long constant pad makes exact at both ends.
-    return signal.sosfiltfilt(sos, padded, padtype=None)[n_pad : n_pad + x.size]
+    return signal.sosfiltfilt(sos.copy(), padded, padtype=None)[n_pad : n_pad + x.size]
 
 
 def edge_pad_length(order: int, cutoff_hz: float, dt: float) -> int:
     """Samples of edge padding after which the filter's slowest pole has decayed by EDGE_DECAY."""
-    _, poles, _ = signal.butter(order, cutoff_hz, btype="low", fs=1.0 / dt, output="zpk")
+    return _lowpass_design(order, float(cutoff_hz), float(dt))[1]
+
+
+@functools.lru_cache(maxsize=1024)
+def _lowpass_design(order: int, cutoff_hz: float, dt: float) -> tuple[np.ndarray, int]:
+    """The Butterworth low-pass as second-order sections, and its edge pad length.
+
+    One design for both (``butter(..., output="sos")`` makes its sections from the same zeros
+    and poles), cached for the instances that share a time step (``solver.dt``, or ``dt_max``
+    where the stable limit does not set it): the designs were half of the metrics' time
+    (``benchmarks/build_profile.py --metrics``)."""
+    z, poles, k = signal.butter(order, cutoff_hz, btype="low", fs=1.0 / dt, output="zpk")
+    sos = signal.zpk2sos(z, poles, k)
+    sos.flags.writeable = False  # shared by the cache's callers (who filter with a copy)
     r = float(np.max(np.abs(poles)))
-    return max(1, math.ceil(math.log(EDGE_DECAY) / math.log(r)))
+    return sos, max(1, math.ceil(math.log(EDGE_DECAY) / math.log(r)))
 
 
 def _window_indices(n: int, dt: float, t0: float, t_ref: float, window_ms: tuple[float, float]) -> slice | None:

@@ -247,13 +247,13 @@ def stable_step(M: np.ndarray, C: np.ndarray, K: np.ndarray, psi: float = 0.5, p
     return _limit(*_stability_pencil(M, C, K, psi, phi))
 
 
-def _limit(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray) -> float:
-    """stable_step's bisection on the pencil of :func:`_stability_pencil`."""
-    work = np.empty(Ks.shape, order="F")
+def _limit(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, shortcuts: bool = True) -> float:
+    """stable_step's bisection on the pencil of :func:`_stability_pencil`.
 
-    def definite(dt: float) -> bool:
-        return _definite(a, b, Ks, Cs, dt, work)
-
+    ``shortcuts=False`` factorises at every midpoint; the default answers most midpoints from
+    earlier factorisations (:class:`_Definiteness`) and returns the same limit, bit for bit.
+    """
+    definite = _Definiteness(a, b, Ks, Cs, shortcuts)
     # an upper bracket: the largest diagonal entry is a lower bound of the largest eigenvalue
     hi = 1.0 / math.sqrt(max(a * np.max(np.diag(Ks)), b * b * np.max(np.diag(Cs)) ** 2, 1e-300))
     while definite(hi):
@@ -266,6 +266,69 @@ def _limit(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray) -> float:
         if hi - lo < 1e-5 * hi:  # 1e-5 of the limit: far finer than any safety factor
             break
     return lo
+
+
+class _Definiteness:
+    """Whether A(dt) = I - a dt² Ks - b dt Cs is positive definite, factorising as seldom as the
+    bisection allows (``shortcuts=False``: at every call).
+
+    With a, b >= 0 and Ks, Cs semi-definite (a passive system's are), A decreases with dt, so a
+    factorisation at dt answers for every dt below it (definite) or above it (not). And a vector
+    v with vᵀ A(dt) v <= 0 shows A(dt) not definite, for every dt past the root of that
+    quadratic in dt: with unit vectors before the first factorisation, then with v from a few
+    inverse iterations with each successful factorisation (close to the eigenvector of the
+    smallest eigenvalue, so the root is an upper bound of the limit, the closer the closer dt).
+    A factorisation just below that bound then usually brackets the limit within PROBE, and the
+    bisection's later midpoints need none: 9 factorisations instead of 18, on average over the
+    studies' models. Midpoints between the bounds still factorise, so the answers, and the
+    limit, are those of a factorisation at every call (tests/test_engine_physics.py).
+    """
+
+    PROBE = 2e-6  # relative distance below the Rayleigh bound of the extra factorisation
+    ITERATIONS = 3  # inverse iterations a factorisation (more cost more than they save)
+
+    def __init__(self, a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, shortcuts: bool = True):
+        self.a, self.b, self.Ks, self.Cs = a, b, Ks, Cs
+        self.work = np.empty(Ks.shape, order="F")
+        self.shortcuts = shortcuts and a >= 0 and b >= 0
+        self.yes, self.no = 0.0, math.inf  # definite at and below yes, not at and above no
+        if self.shortcuts:  # the unit vectors' quadratics: 1 - a dt² Ks_ii - b dt Cs_ii
+            self.no = float(np.min(self._root(np.diag(Ks), np.diag(Cs))))
+        self.v = np.ones(len(Ks))
+        self.factorisations = 0
+
+    def __call__(self, dt: float, probe: bool = True) -> bool:
+        if self.shortcuts and dt <= self.yes:
+            return True
+        if self.shortcuts and dt >= self.no:
+            return False
+        self.factorisations += 1
+        ok = _definite(self.a, self.b, self.Ks, self.Cs, dt, self.work)
+        if self.shortcuts and not ok:
+            self.no = dt
+        elif self.shortcuts:
+            self.yes = dt
+            self.no = min(self.no, self._rayleigh_bound())
+            near = self.no * (1.0 - self.PROBE)
+            if probe and near > self.yes:
+                self(near, probe=False)  # (it overwrites the factor: nothing needs it any more)
+        return ok
+
+    def _rayleigh_bound(self) -> float:
+        """Root of vᵀ A(dt) v for v from inverse iterations with the factor in ``work``."""
+        v = self.v
+        for _ in range(self.ITERATIONS):
+            v, _ = lapack.dpotrs(self.work, v, lower=1)
+            v /= np.linalg.norm(v)
+        self.v = v
+        return float(self._root(v @ (self.Ks @ v), v @ (self.Cs @ v)))
+
+    def _root(self, kv, cv):
+        """Where 1 - a dt² kv - b dt cv turns negative (inf where it never does), a hair above,
+        clear of the rounding in kv and cv."""
+        den = self.b * cv + np.sqrt((self.b * cv) ** 2 + 4.0 * self.a * kv)
+        with np.errstate(divide="ignore"):
+            return np.where(den > 0, 2.0 / den, np.inf) * (1.0 + 1e-9)
 
 
 def _stability_pencil(M, C, K, psi: float, phi: float):
