@@ -21,7 +21,9 @@ The obvious way differs from the Taichi kernel's algorithm in two places, on pur
 * the mode shapes at the wheels are evaluated with ``sin`` (the kernel uses the sine recurrence).
 
 ``run_numba(..., matched=True)`` uses the kernel's algorithm for both (advanced rail under the
-sleepers, sine recurrence), so the comparison can separate the algorithm from the compiler.
+sleepers, sine recurrence) and its one pass over Yᵀ (each mode's row gives q̈_k, then adds
+q̈_k times itself into the rail's acceleration while it is in L1; the kernel does four rows at
+a time), so the comparison can separate the algorithm from the compiler.
 """
 
 from __future__ import annotations
@@ -189,6 +191,7 @@ def _numba_kernels():
         frs = np.zeros(N)
         Yw = np.zeros((4, K))
         P = np.zeros(4)
+        Yt = np.ascontiguousarray(Y.T)  # Yᵀ (K, N): its rows for the one pass (matched)
         if matched:
             for i in range(N):
                 s = 0.0
@@ -255,20 +258,27 @@ def _numba_kernels():
                 A[o_b + i] = (fsb - fbf - fw) / sup[S_MB, i]
                 frs[i] = f
             # modal coordinates
-            for k in range(K):
-                A[oq + k] = -omega2[k] * X[oq + k]
-            for i in range(N):
+            if matched:  # one pass over Yᵀ, as the kernel: q̈_k, then its row into the rail's acceleration
+                ar[:] = 0.0
                 for k in range(K):
-                    A[oq + k] -= Y[i, k] * frs[i]
-            for j in range(4):
-                for k in range(K):
-                    A[oq + k] += Yw[j, k] * P[j]
-            if matched:
-                for i in range(N):
                     s = 0.0
+                    for i in range(N):
+                        s += Yt[k, i] * frs[i]
+                    qa = -omega2[k] * X[oq + k] - s
+                    for j in range(4):
+                        qa += Yw[j, k] * P[j]
+                    A[oq + k] = qa
+                    for i in range(N):
+                        ar[i] += Yt[k, i] * qa
+            else:
+                for k in range(K):
+                    A[oq + k] = -omega2[k] * X[oq + k]
+                for i in range(N):
                     for k in range(K):
-                        s += Y[i, k] * A[oq + k]
-                    ar[i] = s
+                        A[oq + k] -= Y[i, k] * frs[i]
+                for j in range(4):
+                    for k in range(K):
+                        A[oq + k] += Yw[j, k] * P[j]
             # vehicle
             F2sum, F2mom = 0.0, 0.0
             for b in range(2):

@@ -19,7 +19,8 @@ alone on a run of one step).
 The Numba batch is the obvious implementation (:mod:`vict_mc.bench_alt`): Y q and Y q̇ every
 step, ``sin`` at the wheels. ``numba_matched_instance_steps_per_s`` is the same code with the
 Taichi kernel's algorithm (the rail under the sleepers advanced by the scheme, the sine
-recurrence), which separates what the algorithm buys from what the compiler does.
+recurrence, one pass over Yᵀ for both products), which separates what the algorithm buys from
+what the compiler does.
 """
 
 from __future__ import annotations

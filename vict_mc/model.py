@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 from threadpoolctl import ThreadpoolController
 
 from . import irregularity as irr
@@ -279,13 +279,13 @@ class _Definiteness:
     inverse iterations with each successful factorisation (close to the eigenvector of the
     smallest eigenvalue, so the root is an upper bound of the limit, the closer the closer dt).
     A factorisation just below that bound then usually brackets the limit within PROBE, and the
-    bisection's later midpoints need none: 9 factorisations instead of 18, on average over the
+    bisection's later midpoints need none: 8 factorisations instead of 18, on average over the
     studies' models. Midpoints between the bounds still factorise, so the answers, and the
     limit, are those of a factorisation at every call (tests/test_engine_physics.py).
     """
 
     PROBE = 2e-6  # relative distance below the Rayleigh bound of the extra factorisation
-    ITERATIONS = 3  # inverse iterations a factorisation (more cost more than they save)
+    ITERATIONS = 3  # inverse iterations a factorisation (5 or 8 save 0.2-0.3 factorisations a limit)
 
     def __init__(self, a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, shortcuts: bool = True):
         self.a, self.b, self.Ks, self.Cs = a, b, Ks, Cs
@@ -316,9 +316,9 @@ class _Definiteness:
 
     def _rayleigh_bound(self) -> float:
         """Root of vᵀ A(dt) v for v from inverse iterations with the factor in ``work``."""
-        v = self.v
-        for _ in range(self.ITERATIONS):
-            v, _ = lapack.dpotrs(self.work, v, lower=1)
+        v, L = self.v, self.work
+        for _ in range(self.ITERATIONS):  # v <- A⁻¹ v with A = L Lᵀ (dtrsv: a third of dpotrs' time)
+            v = blas.dtrsv(L, blas.dtrsv(L, v, lower=1), lower=1, trans=1)
             v /= np.linalg.norm(v)
         self.v = v
         return float(self._root(v @ (self.Ks @ v), v @ (self.Cs @ v)))
@@ -341,8 +341,8 @@ def _definite(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, dt: float, wor
     """Whether I - a dt² Ks - b dt Cs is positive definite: its Cholesky factorisation succeeds.
 
     LAPACK's dpotrf in place in ``work`` (Fortran order, reused by the bisection): half the time
-    of ``np.linalg.cholesky``, which copies and raises. Half of a Monte-Carlo instance's build is
-    this factorisation.
+    of ``np.linalg.cholesky``, which copies and raises. A quarter of a Monte-Carlo instance's
+    build is this factorisation (half, before :class:`_Definiteness` answered most midpoints).
     """
     n = len(Ks)
     A = np.empty((n, n), order="F") if work is None else work

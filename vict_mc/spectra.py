@@ -106,6 +106,10 @@ class FRAProfileSpectrum:
 #   whose reference list (the only part retrieved) gives as the German-spectrum source
 #   "Southwest Jiaotong University (1993) Deutsche Bundesbahn IC-Express Assignment for technical
 #   design, Ministry of Railways". UNVERIFIED table. Sidedness: not stated; taken as one-sided.
+# Cross-check (sixth session, the code search): the same A_v (4.032e-7 low, 1.08e-6 high),
+#   Ω_c = 0.8246 and Ω_r = 0.0206 in the same formula appear in several independent public
+#   codes, one quoting a Computers & Structures paper of 2012 (doi:10.1016/j.compstruc.2012.09.001)
+#   for them. Still secondary: no primary table was retrieved.
 # --------------------------------------------------------------------------------------------
 GERMAN = {
     "low": {"A_v": 4.032e-7, "omega_c": 0.8246, "omega_r": 0.0206},
