@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
 # Regenerate every report in reports/ from the studies (run from the repository root, with the
-# package installed). Nothing in reports/ is edited by hand.
+# package installed). Nothing in reports/ is edited by hand. The runs start over (--restart): a
+# run resumed from an older runs/ folder would mix its numbers with the new code's.
 set -euo pipefail
 python benchmarks/convergence.py                      # reports/convergence.md
 python benchmarks/p1p2_definition.py                  # reports/p1p2_definition.md
-vict-mc figures studies/zhai1997 --out reports/zhai1997
-vict-mc run studies/mc_random_track.toml --out runs/mc_random_track --quiet
+vict-mc figures studies/zhai1997 --out reports/zhai1997 --restart
+vict-mc run studies/mc_random_track.toml --out runs/mc_random_track --quiet --restart
 vict-mc report runs/mc_random_track --out reports/mc_random_track
-vict-mc run studies/mc_p1p2_risk.toml --out runs/mc_p1p2_risk --quiet
+vict-mc run studies/mc_p1p2_risk.toml --out runs/mc_p1p2_risk --quiet --restart
 vict-mc report runs/mc_p1p2_risk --out reports/mc_p1p2_risk
-vict-mc run studies/mc_sobol.toml --out runs/mc_sobol --quiet
+vict-mc run studies/mc_sobol.toml --out runs/mc_sobol --quiet --restart
 vict-mc report runs/mc_sobol --out reports/mc_sobol
 python benchmarks/mc_1024.py                          # reports/mc_benchmark.md
 python benchmarks/scaling.py                          # reports/performance.md (tables)

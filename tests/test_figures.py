@@ -3,8 +3,11 @@
 import textwrap
 
 import matplotlib.image as mpimg
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 
-from vict_mc import style
+from vict_mc import cli, style
 from vict_mc.figures import figure_set
 
 SWEEP = """
@@ -51,6 +54,24 @@ def test_figure_set_writes_every_file(tmp_path):
     text = readme.read_text()
     assert "![fig-sweep](fig-sweep.png)" in text and text.count("**Here:**") == 2
     assert "p1_kN rises monotonically" in text
+
+
+def test_figures_restart_runs_the_studies_again(tmp_path):
+    """`vict-mc figures --restart` does not resume the runs of an earlier figure set (they would
+    keep the numbers of the code that made them)."""
+    folder = tmp_path / "studies"
+    folder.mkdir()
+    (folder / "a.toml").write_text(textwrap.dedent(SWEEP))
+    out = tmp_path / "out"
+    figure_set(folder, out, progress=lambda s: None)
+    part = next((out / "runs" / "fig-sweep" / "instances.parquet").iterdir())
+    table = pq.read_table(part)
+    doctored = table.set_column(table.schema.get_field_index("p1_kN"), "p1_kN", pa.array([0.0] * len(table)))
+    pq.write_table(doctored.replace_schema_metadata(table.schema.metadata), part)
+    assert cli.main(["figures", str(folder), "--out", str(out)]) == 0  # resumes: the doctored run
+    assert (pd.read_csv(out / "fig-sweep.csv")["p1_kN_mean"] == 0).all()
+    assert cli.main(["figures", str(folder), "--out", str(out), "--restart"]) == 0
+    assert (pd.read_csv(out / "fig-sweep.csv")["p1_kN_mean"] > 100).all()
 
 
 def test_labels_carry_units():

@@ -64,6 +64,7 @@ def _parser() -> argparse.ArgumentParser:
     f = sub.add_parser("figures", help="run every study of a folder and draw its figures")
     f.add_argument("folder", type=Path)
     f.add_argument("--out", type=Path, required=True)
+    f.add_argument("--restart", action="store_true", help="run the studies again instead of resuming OUT/runs")
 
     b = sub.add_parser("bench", help="throughput benchmark of the batch kernel")
     b.add_argument("--json", action="store_true", help="print one JSON object")
@@ -134,7 +135,7 @@ def _rerun(args) -> int:
 def _figures(args) -> int:
     from .figures import figure_set
 
-    readme = figure_set(args.folder, args.out)
+    readme = figure_set(args.folder, args.out, restart=args.restart)
     print(f"figures -> {readme}")
     return 0
 

@@ -26,10 +26,10 @@ from .model import assemble
 from .study import Study, load_study
 
 
-def run_study(study: Study, out: Path) -> Path:
-    """Run (or resume) a study into ``out/runs/<name>``."""
+def run_study(study: Study, out: Path, restart: bool = False) -> Path:
+    """Run (or resume, unless ``restart``) a study into ``out/runs/<name>``."""
     run_dir = out / "runs" / study.name
-    runner.run(study, run_dir, quiet=True)
+    runner.run(study, run_dir, quiet=True, restart=restart)
     return run_dir
 
 
@@ -167,13 +167,14 @@ def ours(name: str, table: pd.DataFrame) -> str:
     return "; ".join(f"{ch}: peak {v.min():.4g} to {v.max():.4g}" for ch, v in per) + "."
 
 
-def figure_set(folder: Path, out: Path, progress: Callable[[str], None] = print) -> Path:
-    """Run and draw every study in ``folder``; returns the README path."""
+def figure_set(folder: Path, out: Path, progress: Callable[[str], None] = print, restart: bool = False) -> Path:
+    """Run and draw every study in ``folder``; returns the README path. The runs in ``out/runs``
+    resume, unless ``restart`` (after a change to the code, resumed runs would keep old numbers)."""
     out.mkdir(parents=True, exist_ok=True)
     sections = []
     for path in sorted(Path(folder).glob("*.toml")):
         study = load_study(path)
-        run_dir = run_study(study, out)
+        run_dir = run_study(study, out, restart)
         df = results.read_dataset(run_dir / "instances.parquet")
         stem = out / study.name
         if study.report.get("figure", "sweep") == "histories":
