@@ -73,6 +73,23 @@ def test_same_numbers_whatever_the_chunk_size_and_threads(tmp_path):
     assert a["vehicle.speed_kmh"].nunique() == 10 and a["track.spacing_std_m"].nunique() == 10
 
 
+def test_a_run_that_waited_for_its_builds_suggests_more_build_processes():
+    def slow_builds():  # the run's process waits 0.05 s for each chunk
+        for c in range(5):
+            time.sleep(0.05)
+            yield c
+
+    waits = runner.BuildWaits()
+    assert list(waits.timed(slow_builds())) == list(range(5))
+    assert 0.14 < waits.waited < 0.3 and waits.run_s >= waits.waited  # chunks 2-4 counted
+    assert "--build-workers 2" in waits.hint(1, cores=4, min_run_s=0.0)
+    assert waits.hint(4, cores=4, min_run_s=0.0) is None  # no cores to spare
+    assert waits.hint(1, cores=4) is None  # too short a run to matter
+    fed = runner.BuildWaits()
+    list(fed.timed(range(5)))
+    assert fed.hint(1, cores=4, min_run_s=0.0) is None
+
+
 @pytest.mark.parametrize("design", ["monte-carlo", "latin-hypercube", "sobol"])
 def test_designs_cover_the_marginals(tmp_path, design):
     study = load_study(study_file(tmp_path, n=64, design=design))

@@ -11,11 +11,13 @@ Table 2 model over a 7 m run, plus the full-rate histories if requested).
 
 from __future__ import annotations
 
+import itertools
 import json
 import multiprocessing
 import os
 import shutil
 import sys
+import time
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -92,9 +94,12 @@ def check(study: Study) -> Model:
 def default_build_workers() -> int:
     """Build processes for a run here: a quarter of the usable cores, at least one.
 
-    Building an instance takes about two thirds of the core time its kernel run takes (a
-    Monte-Carlo instance of ~210 DOF: ~10 ms against ~15 ms), so about a quarter of the cores
-    building keeps the kernel's threads fed; on 2 cores, one process that shares them."""
+    The kernel's threads (one a core) and the build processes share the cores, so w build
+    processes keep the kernel fed when w / C >= b / k (C cores, b and k the core time of an
+    instance's build and of its kernel run). For the Monte-Carlo study here b / k is about 1/2
+    (7.6 ms against 16 ms), which would make it C / 2; the default stays at C / 4 because that
+    model is measured on 2 cores only (where both give one process) and each build process holds
+    about 270 MB. A run whose kernel waited for builds says so (:class:`BuildWaits`)."""
     return max(1, runtime.default_threads() // 4)
 
 
@@ -128,9 +133,13 @@ def run(study: Study, out: Path, *, chunk_size: int | None = None, threads: int 
         threads = runtime.init(threads)
         meta = _metadata(study, threads)
         workers = build_workers or default_build_workers()
-        for c, idx, built in _prefetched_builds(study, todo, workers):
+        waits = BuildWaits()
+        for c, idx, built in waits.timed(_prefetched_builds(study, todo, workers)):
             write_chunk(compute_chunk(study, idx, threads, built), out, c, meta)
             bar.update(len(idx))
+        hint = waits.hint(workers, runtime.default_threads())
+        if hint and not quiet:
+            print(hint, file=sys.stderr)
     bar.close()
     return results.read_dataset(dataset)
 
@@ -171,6 +180,37 @@ def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
             if k + workers < len(items):
                 pending.append(pool.submit(build_chunk, study, items[k + workers][1]))
             yield items[k][0], items[k][1], built
+
+
+@dataclass
+class BuildWaits:
+    """How long a run's kernel waited for built chunks [s], from the third chunk on (the first
+    is built in the run's process, the second's wait includes the build process's start)."""
+
+    waited: float = 0.0
+    run_s: float = 0.0
+
+    def timed(self, items):
+        """``items`` (the prefetched builds), timing each wait for the next one."""
+        start, it = time.perf_counter(), iter(items)
+        for k in itertools.count():
+            t0 = time.perf_counter()
+            item = next(it, None)
+            if item is None:
+                break
+            if k >= 2:
+                self.waited += time.perf_counter() - t0
+            yield item
+        self.run_s = time.perf_counter() - start
+
+    def hint(self, workers: int, cores: int, min_run_s: float = 10.0) -> str | None:
+        """A suggestion to build in more processes, where the kernel waited for a tenth of a
+        run of at least ``min_run_s`` and there are cores to spare (see default_build_workers)."""
+        if self.run_s < min_run_s or self.waited < 0.1 * self.run_s or workers >= cores:
+            return None
+        share = 100 * self.waited / self.run_s
+        return (f"vict-mc: the kernel waited {self.waited:.1f} s ({share:.0f} % of the run) for instances "
+                f"to be built; --build-workers {min(2 * workers, cores)} may be faster")  # fmt: skip
 
 
 def compute_chunk(study: Study, idx: range, threads: int, built: list[Built] | None = None) -> ChunkTables:
