@@ -128,6 +128,29 @@ def test_stable_limit_with_shortcuts_is_the_plain_bisections(solver, monkeypatch
     assert [fast(dt) for dt in dts] == [slow(dt) for dt in dts]
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_stable_limit_shortcuts_on_random_pencils(seed):
+    """The same on random semi-definite pencils (clustered and spread spectra, one with a
+    null space): every answer as a factorisation's, and the same limit."""
+    from vict_mc import model
+
+    rng = np.random.default_rng(seed)
+    n = 40
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    lam = rng.uniform(0.9, 1.0, n) if seed % 2 else rng.lognormal(0.0, 2.0, n)
+    if seed == 4:
+        lam[:5] = 0.0  # Ks singular
+    Ks = (Q * lam) @ Q.T
+    R = rng.standard_normal((n, n // 4))
+    Cs = 1e-2 * R @ R.T
+    a, b = 0.25, 1.0
+    plain = model._limit(a, b, Ks, Cs, shortcuts=False)
+    assert model._limit(a, b, Ks, Cs) == plain
+    fast, slow = model._Definiteness(a, b, Ks, Cs), model._Definiteness(a, b, Ks, Cs, False)
+    dts = plain * np.concatenate([rng.uniform(0.5, 1.5, 30), 1 + rng.uniform(-1e-6, 1e-6, 10)])
+    assert [fast(dt) for dt in dts] == [slow(dt) for dt in dts]
+
+
 @pytest.mark.parametrize("dt_max", [3.5e-5, 1e-4])  # dt_max sets dt; the stable limit sets dt
 def test_automatic_dt_is_the_smaller_of_safety_times_limit_and_dt_max(dt_max):
     m = assemble(make_case(solver=Solver(margin_m=3.0, dt_max=dt_max)))
