@@ -1,5 +1,7 @@
 """Batch independence and Taichi configuration traps (see shared/TAICHI_NOTES.md)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import make_case
@@ -22,7 +24,11 @@ def _mixed_models():
         make_case(70.0, solver=Solver(margin_m=3.0, run_distance_m=1.0)),
         make_case(90.0, [StepJoint(-1e-3, 1.0)]),
     ]
-    return [assemble(c) for c in cases]
+    models = [assemble(c) for c in cases]
+    sup = models[0].supports  # and one with two voided sleepers (a launch of its own)
+    gap = np.zeros(sup.n)
+    gap[[8, 9]] = (0.5e-3, 1e-3)
+    return [*models, assemble(dataclasses.replace(cases[0], supports=sup.replace(gap=gap)))]
 
 
 def _same(a, b):
@@ -32,12 +38,14 @@ def _same(a, b):
 
 def test_results_do_not_depend_on_batch_or_threads():
     models = _mixed_models()
-    assert len({(m.N, m.K, m.n_steps) for m in models}) == len(models)  # really mixed
+    assert len({(m.N, m.K, m.n_steps) for m in models[:-1]}) == len(models) - 1  # really mixed
     assert len({(padded(m.N), padded(m.K)) for m in models}) > 1  # more than one launch (and kernel)
+    assert models[-1].supports.n == models[0].supports.n and np.any(models[-1].supports.gap > 0)
     runtime.init(2)
     together = run_models(models, threads=2)
-    alone = run_models([models[0]], threads=2)[0]
-    _same(alone, together[0])
+    for i in (0, -1):  # the same padded size, without and with voided sleepers
+        _same(run_models([models[i]], threads=2)[0], together[i])
+    assert not np.array_equal(together[0].hist, together[-1].hist)
     reordered = run_models(models[::-1], threads=2)[::-1]
     for a, b in zip(together, reordered, strict=True):
         _same(a, b)

@@ -57,21 +57,24 @@ def _channels(histories: bool, n_probes: int) -> int:
 
 
 def run_models(models: list[Model], threads: int | None = None) -> list[RawResult]:
-    """Run a batch of models (instances are independent): one kernel launch per table dtype and
-    padded size (the kernel is compiled for each size, see kernels.py)."""
+    """Run a batch of models (instances are independent): one kernel launch per table dtype,
+    padded size and whether there are voided sleepers (the kernel is compiled for each, see
+    kernels.py)."""
     runtime.init(threads)
     groups: dict[tuple, list[int]] = {}
     for b, m in enumerate(models):
-        groups.setdefault((_table_dtype(m), L.padded(m.N), L.padded(m.K)), []).append(b)
+        key = (_table_dtype(m), L.padded(m.N), L.padded(m.K), bool(np.any(m.supports.gap > 0)))
+        groups.setdefault(key, []).append(b)
     out: list[RawResult | None] = [None] * len(models)
-    for (dtype, _, _), idx in groups.items():
-        for b, res in zip(idx, _run_launch([models[b] for b in idx], dtype), strict=True):
+    for (dtype, _, _, voided), idx in groups.items():
+        for b, res in zip(idx, _run_launch([models[b] for b in idx], dtype, voided), strict=True):
             out[b] = res
     return out
 
 
-def _run_launch(models: list[Model], table_dtype: np.dtype) -> list[RawResult]:
-    """One kernel launch over models that share the mode-table dtype and the padded sizes."""
+def _run_launch(models: list[Model], table_dtype: np.dtype, voided: bool) -> list[RawResult]:
+    """One kernel launch over models that share the mode-table dtype and the padded sizes;
+    ``voided``: whether any has a voided sleeper."""
     from .kernels import run_batch  # after ti.init
 
     B = len(models)
@@ -111,7 +114,7 @@ def _run_launch(models: list[Model], table_dtype: np.dtype) -> list[RawResult]:
     assert st.flags.c_contiguous and Y.flags.c_contiguous
     assert st.ctypes.data % L.ALIGN == 0 and Y.ctypes.data % L.ALIGN == 0
     ((Np, Kp),) = set(sizes)
-    run_batch(ip, vp, st, Y, z0, Yp, hist, win, met, st.ctypes.data, Y.ctypes.data, Np, Kp)
+    run_batch(ip, vp, st, Y, z0, Yp, hist, win, met, st.ctypes.data, Y.ctypes.data, Np, Kp, voided)
     done = st[ip[:, L.IP_FENCE]]
     steps = np.array([m.n_steps for m in models])
     failed = met[:, L.MET_FAILED_STEP]

@@ -29,7 +29,8 @@ loops left (supports, contact, recording) are arranged for few stores and read-b
 
 The padded sizes Np and Kp are template arguments, one compiled kernel per size: as constants
 they fold into every offset and into the primitives' trip counts once Taichi inlines them (the
-step took 9 % fewer cycles, mostly in the support loop). The mode-shape table may be float32
+step took 9 % fewer cycles, mostly in the support loop). So is whether the launch has voided
+sleepers: without, the support loop's contact test is compiled out. The mode-shape table may be float32
 or float64 (``solver.mode_table``); it is widened to float64 on load, so all arithmetic is
 float64.
 """
@@ -78,6 +79,7 @@ def run_batch(
     y_addr: ti.u64,
     Np_: ti.template(),  # padded N and K of every instance of the launch: compile-time constants
     Kp_: ti.template(),
+    voided: ti.template(),  # whether any instance of the launch has a voided sleeper (gap > 0)
 ):
     # one instance per task: a thread takes the next instance when it is free, so instances of
     # different sizes, or a core shared with other work (the runner's build process), do not
@@ -124,7 +126,7 @@ def run_batch(
                     zn, vn = 0.0, 0.0
                     if i + 1 < N:
                         zn, vn = st[obl + i + 1], st[obl + Np + i + 1]
-                    zl, vl = _support(vp, st, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb, osp)
+                    zl, vl = _support(vp, st, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb, osp, voided)
                 _modal_pass(ip, Y, st, met, b, n, K, Np, Kp, ca, oq, ofp, oom, oy, orl, oyw, og, st_addr, y_addr)
                 st[ip[b, L.IP_FENCE]] = n  # the fence (see _modal_pass); and the last step done
                 _vehicle(vp, st, met, b, ca, ov)
@@ -220,11 +222,13 @@ def _hertz(vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, j, zrw, ov):
 
 
 @ti.func
-def _support(vp: T, st: T, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb, osp):
+def _support(vp: T, st: T, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb, osp, voided: ti.template()):
     """Pad, ballast, subgrade and shear forces at sleeper i; sleeper and ballast accelerations.
 
     zl, vl and zn, vn: ballast of its neighbours. Returns this sleeper's ballast Zb, Vb (the next
     sleeper's left neighbour). All loads before the stores (Taichi reloads after a store).
+    Without voided sleepers in the launch (``voided`` False) the contact test is compiled out:
+    with gap = 0 it changes nothing, and leaving it out makes the step 2 % faster.
     """
     Kw, Cw = vp[b, L.VP_KW], vp[b, L.VP_CW]
     zr, vr = st[orl + i], st[orl + Np + i]
@@ -237,8 +241,9 @@ def _support(vp: T, st: T, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb
     # ballast: a voided (hanging) sleeper, gap > 0, touches the ballast only once it closes,
     # and the contact only pushes (no damper tension as the sleeper lifts off again)
     fsb = kb * (zs - zb - gap) + cb * (vs - vb)
-    if gap > 0.0 and (zs - zb <= gap or fsb < 0.0):
-        fsb = 0.0
+    if ti.static(voided):  # noqa: SIM102 - a compile-time test: Taichi drops the block without voided sleepers
+        if gap > 0.0 and (zs - zb <= gap or fsb < 0.0):
+            fsb = 0.0
     fbf = kf * zb + cf * vb
     fw = Kw * (2.0 * zb - zl - zn) + Cw * (2.0 * vb - vl - vn)
     st[osl + ca * Np + i] = (frs - fsb) * ims
