@@ -3,8 +3,8 @@
 Run: ``python benchmarks/build_profile.py [--study studies/mc_random_track.toml] [--instances 64]
 [--metrics]`` (a few seconds). Prints the build time an instance without and with the profiler,
 then the profile's functions by cumulative time. With ``--metrics``, the same for what the run's
-process does with an instance after the kernel (its metrics row: P1, P2, ...) instead. Quoted
-in reports/performance.md.
+process does with an instance after the kernel (its metrics row: P1, P2, ...) instead, and the
+time of the chunk's supports table. Quoted in reports/performance.md.
 """
 
 from __future__ import annotations
@@ -13,8 +13,11 @@ import argparse
 import cProfile
 import pstats
 import time
+import timeit
 import tomllib
 from pathlib import Path
+
+import pandas as pd
 
 from vict_mc import runner
 from vict_mc.study import parse_study
@@ -66,6 +69,12 @@ def _profile_metrics(study, n: int, rows: int) -> None:
     profile.runcall(rows_of)
     print(f"{study.path}: {len(pairs)} instances' metrics rows, {1e3 * first:.2f} ms an instance "
           f"({1e3 * again:.2f} ms again, the filter designs cached)")  # fmt: skip
+    columns = min(timeit.repeat(lambda: runner._concat_columns([runner._support_columns(b) for b in built]),
+                                number=1, repeat=5))  # fmt: skip
+    frames = min(timeit.repeat(lambda: pd.concat([pd.DataFrame(runner._support_columns(b)) for b in built]),
+                               number=1, repeat=5))  # fmt: skip
+    print(f"the supports table: {1e3 * columns / len(built):.3f} ms an instance from column arrays, "
+          f"{1e3 * frames / len(built):.3f} ms as a frame an instance and pd.concat (before)")  # fmt: skip
     pstats.Stats(profile).sort_stats("cumulative").print_stats(rows)
 
 

@@ -285,7 +285,8 @@ class _Definiteness:
     """
 
     PROBE = 2e-6  # relative distance below the Rayleigh bound of the extra factorisation
-    ITERATIONS = 3  # inverse iterations a factorisation (5 or 8 save 0.2-0.3 factorisations a limit)
+    ITERATIONS = 3  # inverse iterations a factorisation (more save factorisations, not time:
+    # benchmarks/stable_step.py)
 
     def __init__(self, a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, shortcuts: bool = True):
         self.a, self.b, self.Ks, self.Cs = a, b, Ks, Cs
@@ -317,7 +318,7 @@ class _Definiteness:
     def _rayleigh_bound(self) -> float:
         """Root of vᵀ A(dt) v for v from inverse iterations with the factor in ``work``."""
         v, L = self.v, self.work
-        for _ in range(self.ITERATIONS):  # v <- A⁻¹ v with A = L Lᵀ (dtrsv: a third of dpotrs' time)
+        for _ in range(self.ITERATIONS):  # v <- A⁻¹ v with A = L Lᵀ (dtrsv: half of dpotrs' time)
             v = blas.dtrsv(L, blas.dtrsv(L, v, lower=1), lower=1, trans=1)
             v /= np.linalg.norm(v)
         self.v = v
