@@ -315,7 +315,7 @@ def _support_columns(b: Built) -> dict[str, np.ndarray]:
 
 
 def _concat_columns(parts: list[dict[str, np.ndarray]]) -> pd.DataFrame:
-    """One frame of the parts' columns end to end (a frame a part and pd.concat took 0.4 ms a
+    """One frame of the parts' columns end to end (a frame a part and pd.concat took 0.15 ms a
     part; the index is not written)."""
     return pd.DataFrame({name: np.concatenate([p[name] for p in parts]) for name in parts[0]})
 

@@ -30,9 +30,9 @@ loops left (supports, contact, recording) are arranged for few stores and read-b
 The padded sizes Np and Kp are template arguments, one compiled kernel per size: as constants
 they fold into every offset and into the primitives' trip counts once Taichi inlines them (the
 step took 9 % fewer cycles, mostly in the support loop). So is whether the launch has voided
-sleepers: without, the support loop's contact test is compiled out. The mode-shape table may be float32
-or float64 (``solver.mode_table``); it is widened to float64 on load, so all arithmetic is
-float64.
+sleepers: without, the support loop's contact test is compiled out. The mode-shape table may
+be float32 or float64 (``solver.mode_table``); it is widened to float64 on load, so all
+arithmetic is float64.
 """
 
 from pathlib import Path
@@ -228,7 +228,7 @@ def _support(vp: T, st: T, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb
     zl, vl and zn, vn: ballast of its neighbours. Returns this sleeper's ballast Zb, Vb (the next
     sleeper's left neighbour). All loads before the stores (Taichi reloads after a store).
     Without voided sleepers in the launch (``voided`` False) the contact test is compiled out:
-    with gap = 0 it changes nothing, and leaving it out makes the step 2 % faster.
+    with gap = 0 it changes nothing, and leaving it out makes the step 1-2 % faster.
     """
     Kw, Cw = vp[b, L.VP_KW], vp[b, L.VP_CW]
     zr, vr = st[orl + i], st[orl + Np + i]
