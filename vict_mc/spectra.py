@@ -72,7 +72,9 @@ class Spectrum(Protocol):
 #   authors). UNVERIFIED table: no retrieved copy showed it. One partial cross-check was found: a
 #   public code ("calculate_rail_irregularity", after Zhang et al. 2001 / Podworna 2015, seen
 #   through the code search) defaults to A_v = 2.095e-5 m²·rad/m = 0.2095 cm²·rad/m (class 5
-#   below) with Ω_c = 0.8242 rad/m (this table: 0.8245; the two digits disagree in the wild).
+#   below) with Ω_c = 0.8242 rad/m (this table: 0.8245; the two digits disagree in the wild);
+#   a variant of it defaults to A_v = 3.365e-6 m²·rad/m, near class 6 below (0.0339 cm²·rad/m
+#   = 3.39e-6 m²·rad/m), so the last digits of class 6 are uncertain too (sixth session's search).
 #   k = 0.25 as in that secondary form; its origin is not explained in anything retrieved.
 #   Sidedness: not stated; taken as one-sided.
 # --------------------------------------------------------------------------------------------
