@@ -121,8 +121,10 @@ def _validate(args) -> int:
     print(f"  chunks {-(-n // chunk)} of <= {chunk}, ~{est['memory_per_instance_MB'] * chunk:.0f} MB each")
     print(f"  first instance: {first.ndof} DOF ({first.N} sleepers, {first.K} modes), dt {first.dt:.3e} s, "
           f"{first.n_steps} steps")  # fmt: skip
+    workers = est["build_workers"]
     print(f"  about {est['instance_steps']:,} instance-steps, estimated {est['estimated_s']:.0f} s on this machine "
-          f"(kernel {est['kernel_s']:.0f} s, building {est['build_s']:.0f} s)")  # fmt: skip
+          f"(kernel {est['kernel_s']:.0f} s; building {est['build_s']:.0f} s of core time in {workers} "
+          f"process{'es' if workers > 1 else ''} beside it)")  # fmt: skip
     return 0
 
 

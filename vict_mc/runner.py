@@ -343,31 +343,35 @@ def estimate(study: Study, first: Model) -> dict:
     """What a run would take here: instance-steps, memory per chunk, and a time estimate from
     a short timed batch of the first instance (compile excluded) and timed builds of a few.
 
-    The estimate is the kernel's time plus the build's over the build processes (on 2 cores
-    the two compete for the cores, so their times add up more or less). It is rough: for
-    ``studies/mc_random_track.toml`` at 1024 instances, chunks of 16, it said 19-29 s on this
-    2-core machine, and the run took 20 s."""
+    The build processes share the cores with the kernel's threads, so the run takes about the
+    kernel's time plus the build's core time spread over the cores, or the build's time in its
+    processes where they are too few to keep up (see :func:`default_build_workers`). It is
+    rough: for ``studies/mc_random_track.toml`` at 1024 instances, chunks of 16, it said
+    14-15 s on this 2-core machine, and the run took 16-17 s (before, kernel plus build over the
+    build processes, it said 19-29 s for a run of 20 s)."""
     import dataclasses
-    import time
 
     steps = first.n_steps * study.n_instances
     n = min(first.n_steps, 2000)  # long enough that packing a launch is a small part of it
     short = dataclasses.replace(first, n_steps=n, z0=first.z0[:, : n + 1])
-    batch = 4 * runtime.default_threads()  # a few instances a thread, as in a chunk
+    cores = runtime.default_threads()
+    batch = 4 * cores  # a few instances a thread, as in a chunk
     run_models([short])
     t0 = time.perf_counter()
     run_models([short] * batch)
     per_step = (time.perf_counter() - t0) / (batch * n)
-    some = range(min(4, study.n_instances))  # instances differ (bisection or not): a few
+    build(study, 0)  # its first build fills caches (distributions, fields): untimed
+    some = range(1, min(9, study.n_instances)) or range(1)  # instances differ (bisection or not)
     t0 = time.perf_counter()
     for i in some:
         build(study, i)
-    per_build = (time.perf_counter() - t0) / len(some)
-    build_s = per_build * study.n_instances / default_build_workers()
+    build_s = (time.perf_counter() - t0) / len(some) * study.n_instances  # core time
+    kernel_s, workers = steps * per_step, default_build_workers()
     return {
         "instance_steps": steps,
         "memory_per_instance_MB": memory_per_instance(first, first.case.histories.enabled) / 1e6,
-        "kernel_s": steps * per_step,
+        "kernel_s": kernel_s,
         "build_s": build_s,
-        "estimated_s": steps * per_step + build_s,
+        "build_workers": workers,
+        "estimated_s": max(kernel_s + build_s / cores, build_s / workers),
     }
