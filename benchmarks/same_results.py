@@ -79,6 +79,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", required=True, help="the revision to compare with")
     ap.add_argument("--instances", type=int, default=40, help="instances of each study")
+    ap.add_argument("--list", action="store_true", help="list every array that differs")
     args = ap.parse_args()
     with worktree(args.base) as base, tempfile.TemporaryDirectory() as tmp:
         old = _probe(base, args.instances, Path(tmp) / "base.npz")
@@ -96,6 +97,9 @@ def main() -> None:
     else:
         print(f"NOT the same as {args.base}: largest relative difference {diffs[worst]:.3g} in {worst}"
               + (f"; only in one tree: {missing[:5]}" if missing else ""))  # fmt: skip
+    if args.list:
+        for k in sorted(k for k, d in diffs.items() if d):
+            print(f"  {k}: {diffs[k]:.3g}")
     print(f"build: {1e3 * old[timing][0]:.2f} ms an instance at {args.base}, {1e3 * new[timing][0]:.2f} ms here")
 
 

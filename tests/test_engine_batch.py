@@ -8,7 +8,7 @@ from conftest import make_case
 
 from vict_mc.engine import runtime
 from vict_mc.engine.batch import run_models
-from vict_mc.engine.layout import padded
+from vict_mc.engine.layout import padded_k, padded_n
 from vict_mc.irregularity import Corrugation, DippedJoint, StepJoint, WheelFlat
 from vict_mc.model import assemble
 from vict_mc.params import Solver
@@ -39,7 +39,7 @@ def _same(a, b):
 def test_results_do_not_depend_on_batch_or_threads():
     models = _mixed_models()
     assert len({(m.N, m.K, m.n_steps) for m in models[:-1]}) == len(models) - 1  # really mixed
-    assert len({(padded(m.N), padded(m.K)) for m in models}) > 1  # more than one launch (and kernel)
+    assert len({(padded_n(m.N), padded_k(m.K)) for m in models}) > 1  # more than one launch (and kernel)
     assert models[-1].supports.n == models[0].supports.n and np.any(models[-1].supports.gap > 0)
     runtime.init(2)
     together = run_models(models, threads=2)
@@ -78,7 +78,7 @@ def test_kernel_rows_start_on_a_cache_line(dtype):
         a = aligned_zeros(n, dtype)
         assert a.ctypes.data % L.ALIGN == 0 and a.shape == (n,) and a.dtype == dtype and not a.any()
     line = L.ALIGN // 8
-    for Np, Kp in ((L.PAD, L.PAD), (128, 256), (L.padded(45), L.padded(90))):
+    for Np, Kp in ((L.PAD_N, L.PAD_K), (128, 256), (L.padded_n(45), L.padded_k(90))):
         offsets = L.st_offsets(Np, Kp)
         assert all(o % line == 0 for name, o in offsets.items() if name != "fence"), offsets
         assert offsets["end"] > offsets["fence"]

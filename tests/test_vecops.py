@@ -11,7 +11,7 @@ import pytest
 from vict_mc.engine import layout as L
 from vict_mc.engine import vecops
 
-N = 3 * L.PAD  # row length: the primitives take multiples of layout.PAD
+N = 3 * L.PAD_N  # row length: an odd multiple of 8 (the dot products' tail)
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_shipped_bitcode_is_assembled_from_the_source(tmp_path):
 
 
 def test_pad_suits_the_primitives():
-    assert L.PAD % (2 * vecops.W) == 0
+    assert L.PAD_N % vecops.W == 0 and L.PAD_K % vecops.W == 0
 
 
 def _addr(a: np.ndarray, i: int = 0) -> int:
@@ -52,8 +52,9 @@ def _addr(a: np.ndarray, i: int = 0) -> int:
     return a.ctypes.data + i * a.itemsize
 
 
+@pytest.mark.parametrize("n", [8, 24, 32])  # the tail alone, loop and tail, the loop alone
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_dot_and_axpy(ti_bc, dtype):
+def test_dot_and_axpy(ti_bc, dtype, n):
     """dot4, axpy4 (accumulating and `first`) on four rows of a table, against NumPy."""
     ti, bc = ti_bc
     t = "f32" if dtype == np.float32 else "f64"
@@ -73,18 +74,19 @@ def test_dot_and_axpy(ti_bc, dtype):
             out[0], out[1], out[2], out[3] = d0, d1, d2, d3
 
     rng = np.random.default_rng(1)
-    Y = rng.standard_normal(4 * N).astype(dtype)
-    x, a, s = rng.standard_normal(N), rng.standard_normal((2, N)), rng.standard_normal(4)
+    Y = rng.standard_normal(4 * n).astype(dtype)
+    x, a, s = rng.standard_normal(n), rng.standard_normal((2, n)), rng.standard_normal(4)
     out, a0 = np.zeros(4), a.copy()
-    run(out, _addr(Y), _addr(x), _addr(a), N, s)
-    table = Y.astype(np.float64).reshape(4, N)
+    run(out, _addr(Y), _addr(x), _addr(a), n, s)
+    table = Y.astype(np.float64).reshape(4, n)
     np.testing.assert_allclose(out, table @ x, rtol=1e-13)
     np.testing.assert_allclose(a[0], a0[0] + s @ table, rtol=1e-13)
     np.testing.assert_allclose(a[1], s @ table, rtol=1e-13)  # first: the row's old values are ignored
 
 
+@pytest.mark.parametrize("n", [8, 24, 32])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_dot_axpy_is_axpy_then_dot_bit_for_bit(ti_bc, dtype):
+def test_dot_axpy_is_axpy_then_dot_bit_for_bit(ti_bc, dtype, n):
     """dot_axpy4 (the pass's pipelined step) == axpy4 of rows y, then dot4 of rows z, exactly."""
     ti, bc = ti_bc
     t = "f32" if dtype == np.float32 else "f64"
@@ -107,16 +109,55 @@ def test_dot_axpy_is_axpy_then_dot_bit_for_bit(ti_bc, dtype):
             out[4], out[5], out[6], out[7] = e0, e1, e2, e3
 
     rng = np.random.default_rng(5)
-    Y = rng.standard_normal(8 * N).astype(dtype)  # rows y (4), then rows z (4)
-    x, s = rng.standard_normal(N), rng.standard_normal(4)
+    Y = rng.standard_normal(8 * n).astype(dtype)  # rows y (4), then rows z (4)
+    x, s = rng.standard_normal(n), rng.standard_normal(4)
     for first in (0, 1):
-        a, out = np.repeat(rng.standard_normal((1, N)), 2, axis=0), np.zeros(8)
+        a, out = np.repeat(rng.standard_normal((1, n)), 2, axis=0), np.zeros(8)
         a0 = a[0].copy()
-        run(out, _addr(Y), _addr(x), _addr(a), N, s, first)
+        run(out, _addr(Y), _addr(x), _addr(a), n, s, first)
         assert np.array_equal(a[0], a[1]) and np.array_equal(out[:4], out[4:])
-        table = Y.astype(np.float64).reshape(8, N)
+        table = Y.astype(np.float64).reshape(8, n)
         np.testing.assert_allclose(out[4:], table[4:] @ x, rtol=1e-13)
         np.testing.assert_allclose(a[1], (0 if first else a0) + s @ table[:4], rtol=1e-13)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_dot_tail_is_the_zero_padded_trip_bit_for_bit(ti_bc, dtype):
+    """Rows an odd multiple of 8 long (the tail after the loop) give the dot products of the same
+    rows zero-padded to a multiple of 16, to the last bit: layout.PAD_N went from 16 to 8 without
+    changing a result (and, with no reassoc flag on the multiply-adds, whether or not LLVM
+    unrolls the loop: the kernel's row lengths are compile-time constants)."""
+    ti, bc = ti_bc
+    t = "f32" if dtype == np.float32 else "f64"
+    dot = getattr(bc, f"dot4_{t}")
+
+    @ti.kernel
+    def run(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, n: ti.i32):
+        for _ in range(1):
+            y, xp, m = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n
+            d0, d1, d2, d3 = 0.0, 0.0, 0.0, 0.0
+            dot(y, xp, m, d0, d1, d2, d3)
+            out[0], out[1], out[2], out[3] = d0, d1, d2, d3
+
+    @ti.kernel
+    def run_constant(out: ti.types.ndarray(dtype=ti.f64, ndim=1), ya: ti.u64, xa: ti.u64, n: ti.template()):
+        for _ in range(1):  # n a compile-time constant, as the kernel's Np: LLVM may unroll
+            y, xp, m = ti.cast(ya, ti.i64), ti.cast(xa, ti.i64), n
+            d0, d1, d2, d3 = 0.0, 0.0, 0.0, 0.0
+            dot(y, xp, m, d0, d1, d2, d3)
+            out[0], out[1], out[2], out[3] = d0, d1, d2, d3
+
+    rng = np.random.default_rng(7)
+    for n in (8, 24, 40):
+        Y, x = rng.standard_normal((4, n)).astype(dtype), rng.standard_normal(n)
+        Yp, xp = np.zeros((4, n + 8), dtype), np.zeros(n + 8)
+        Yp[:, :n], xp[:n] = Y, x
+        outs = [np.zeros(4) for _ in range(4)]
+        run(outs[0], _addr(Y), _addr(x), n)
+        run(outs[1], _addr(Yp), _addr(xp), n + 8)
+        run_constant(outs[2], _addr(Y), _addr(x), n)
+        run_constant(outs[3], _addr(Yp), _addr(xp), n + 8)
+        assert all(np.array_equal(outs[0], o) for o in outs[1:])
 
 
 def test_advance_is_the_kernels_scalar_scheme(ti_bc):
@@ -148,7 +189,7 @@ def test_sines_by_recurrence_match_numpy(ti_bc):
     """sines: amp sin((k + 1) θ) for 256 modes, to < 1e-12 amp, over the rail's whole length
     (θ near 0, near multiples of π/8 where the 8-apart recurrence is least stable, near π)."""
     ti, bc = ti_bc
-    n = 16 * L.PAD
+    n = 16 * L.PAD_K
     amp = 0.37
 
     @ti.kernel
@@ -169,7 +210,7 @@ def test_sines_by_recurrence_match_numpy(ti_bc):
 def test_sines4_is_sines_on_each_row_bit_for_bit(ti_bc):
     """sines4 (the kernel's four wheels in one loop) == sines on each row, exactly."""
     ti, bc = ti_bc
-    n = 16 * L.PAD
+    n = 16 * L.PAD_K
     th = np.array([1e-6, np.pi / 8, 1.0, np.pi - 1e-5])
 
     @ti.kernel

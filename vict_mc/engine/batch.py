@@ -37,7 +37,7 @@ class RawResult:
 
 def memory_per_instance(model: Model, histories: bool) -> int:
     """Bytes the kernel arrays take for one instance (the chunk's memory is B times this)."""
-    N, K, T = L.padded(model.N), L.padded(model.K), model.n_steps
+    N, K, T = L.padded_n(model.N), L.padded_k(model.K), model.n_steps
     R = T // model.case.solver.output_every + 1
     C = _channels(histories, len(model.probes_x))
     floats = (
@@ -63,7 +63,7 @@ def run_models(models: list[Model], threads: int | None = None) -> list[RawResul
     runtime.init(threads)
     groups: dict[tuple, list[int]] = {}
     for b, m in enumerate(models):
-        key = (_table_dtype(m), L.padded(m.N), L.padded(m.K), bool(np.any(m.supports.gap > 0)))
+        key = (_table_dtype(m), L.padded_n(m.N), L.padded_k(m.K), bool(np.any(m.supports.gap > 0)))
         groups.setdefault(key, []).append(b)
     out: list[RawResult | None] = [None] * len(models)
     for (dtype, _, _, voided), idx in groups.items():
@@ -78,7 +78,7 @@ def _run_launch(models: list[Model], table_dtype: np.dtype, voided: bool) -> lis
     from .kernels import run_batch  # after ti.init
 
     B = len(models)
-    Km = max(L.padded(m.K) for m in models)
+    Km = max(L.padded_k(m.K) for m in models)
     Tm = max(m.n_steps for m in models)
     Pm = max(len(m.probes_x) for m in models)
     hist_on = any(m.case.histories.enabled for m in models)
@@ -88,7 +88,7 @@ def _run_launch(models: list[Model], table_dtype: np.dtype, voided: bool) -> lis
 
     # each instance's blocks of the flat arrays, at offsets that depend on the batch only
     # through their start: the kernel's arithmetic per instance is the same in any batch
-    sizes = [(L.padded(m.N), L.padded(m.K)) for m in models]
+    sizes = [(L.padded_n(m.N), L.padded_k(m.K)) for m in models]
     st_len = np.array([L.st_offsets(Np, Kp)["end"] for Np, Kp in sizes])
     y_len = np.array([Np * Kp for Np, Kp in sizes])
     st_off = np.concatenate([[0], np.cumsum(st_len)])
@@ -141,7 +141,7 @@ def aligned_zeros(n: int, dtype) -> np.ndarray:
 def _pack(m: Model, b, ip, vp, st, Y, z0, Yp, met, hist_on) -> None:
     """Instance b into its rows of ip, vp, z0, Yp, met and its blocks st, Y of the flat arrays."""
     N, K, T = m.N, m.K, m.n_steps
-    Np, Kp = L.padded(N), L.padded(K)
+    Np, Kp = L.padded_n(N), L.padded_k(K)
     sup, car, sol = m.supports, m.car, m.case.solver
     P = len(m.probes_x)
     ip[b, L.IP_N], ip[b, L.IP_K], ip[b, L.IP_T] = N, K, T

@@ -4,18 +4,27 @@ Each instance's state and per-sleeper data live in one flat float array ``st`` f
 ``ip[b, IP_ST]``, its mode shapes in one flat array ``Y`` from ``ip[b, IP_Y]``: Taichi reloads an
 ndarray's pointer and shape after every store (it cannot rule out aliasing), so a flat array
 indexed by offset + i costs one reload per access instead of a pointer, two strides and a
-multiply. N and K are rounded up to a multiple of PAD (zero-padded): the vectorised dot
-products then need no scalar tail.
+multiply. N and K are rounded up to multiples of PAD_N and PAD_K (zero-padded): the vectorised
+loops then need no scalar tail.
 """
 
-PAD = 16  # vecops.bc's dot4 takes 16 doubles a trip (2 x 512 bits); zero padding, no tail
+PAD_N = 8  # sleepers: a 512-bit vector of doubles. The rows of Yᵀ are Np long; vecops.bc's dot
+# products take 16 a trip, then the last 8 (bit for bit a trip over 8 more zeros). Padding N to
+# 16 ran 23 % more columns for 52 sleepers: 8 is 4-7 % faster there (benchmarks/padding.py)
+PAD_K = 16  # modes: padding K to 8 was no faster, and 1-8 % slower at 498 DOF (248 modes, not 256)
 ALIGN = 64  # bytes: st and Y start on a cache line, and so does every row vecops.bc reads or
 # writes (a 512-bit load that straddles two lines costs two; misaligned, as NumPy's 16-byte
 # aligned arrays are, the pass over Yᵀ took 1.6x as long: benchmarks/modal_pass_micro.py)
 
 
-def padded(n: int) -> int:
-    return -(-n // PAD) * PAD
+def padded_n(n: int) -> int:
+    """Sleepers n rounded up to a multiple of PAD_N (the kernel's Np)."""
+    return -(-n // PAD_N) * PAD_N
+
+
+def padded_k(k: int) -> int:
+    """Modes k rounded up to a multiple of PAD_K (the kernel's Kp)."""
+    return -(-k // PAD_K) * PAD_K
 
 
 # integer parameters ip[b, :]

@@ -20,7 +20,9 @@ entry:
   %y1 = getelementptr double, double* %y0, i64 %n
   %y2 = getelementptr double, double* %y1, i64 %n
   %y3 = getelementptr double, double* %y2, i64 %n
-  br label %loop
+  %m = and i64 %n, -16
+  %any = icmp sgt i64 %m, 0
+  br i1 %any, label %loop, label %mid
 loop:
   %i = phi i64 [0, %entry], [%inext, %loop]
   %s0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
@@ -41,49 +43,85 @@ loop:
   %w0_0_p = getelementptr double, double* %y0, i64 %i
   %w0_0_q = bitcast double* %w0_0_p to <8 x double>*
   %w0_0 = load <8 x double>, <8 x double>* %w0_0_q, align 8
-  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
+  %t0_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
   %w0_1_p = getelementptr double, double* %y0, i64 %i2
   %w0_1_q = bitcast double* %w0_1_p to <8 x double>*
   %w0_1 = load <8 x double>, <8 x double>* %w0_1_q, align 8
-  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
+  %t0_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
   %w1_0_p = getelementptr double, double* %y1, i64 %i
   %w1_0_q = bitcast double* %w1_0_p to <8 x double>*
   %w1_0 = load <8 x double>, <8 x double>* %w1_0_q, align 8
-  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
+  %t1_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
   %w1_1_p = getelementptr double, double* %y1, i64 %i2
   %w1_1_q = bitcast double* %w1_1_p to <8 x double>*
   %w1_1 = load <8 x double>, <8 x double>* %w1_1_q, align 8
-  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
+  %t1_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
   %w2_0_p = getelementptr double, double* %y2, i64 %i
   %w2_0_q = bitcast double* %w2_0_p to <8 x double>*
   %w2_0 = load <8 x double>, <8 x double>* %w2_0_q, align 8
-  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
+  %t2_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
   %w2_1_p = getelementptr double, double* %y2, i64 %i2
   %w2_1_q = bitcast double* %w2_1_p to <8 x double>*
   %w2_1 = load <8 x double>, <8 x double>* %w2_1_q, align 8
-  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
+  %t2_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
   %w3_0_p = getelementptr double, double* %y3, i64 %i
   %w3_0_q = bitcast double* %w3_0_p to <8 x double>*
   %w3_0 = load <8 x double>, <8 x double>* %w3_0_q, align 8
-  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
+  %t3_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
   %w3_1_p = getelementptr double, double* %y3, i64 %i2
   %w3_1_q = bitcast double* %w3_1_p to <8 x double>*
   %w3_1 = load <8 x double>, <8 x double>* %w3_1_q, align 8
-  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %t3_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
   %inext = add nuw nsw i64 %i, 16
-  %done = icmp sge i64 %inext, %n
-  br i1 %done, label %exit, label %loop
+  %done = icmp sge i64 %inext, %m
+  br i1 %done, label %mid, label %loop
+mid:
+  %c0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
+  %c0_1 = phi <8 x double> [zeroinitializer, %entry], [%t0_1, %loop]
+  %c1_0 = phi <8 x double> [zeroinitializer, %entry], [%t1_0, %loop]
+  %c1_1 = phi <8 x double> [zeroinitializer, %entry], [%t1_1, %loop]
+  %c2_0 = phi <8 x double> [zeroinitializer, %entry], [%t2_0, %loop]
+  %c2_1 = phi <8 x double> [zeroinitializer, %entry], [%t2_1, %loop]
+  %c3_0 = phi <8 x double> [zeroinitializer, %entry], [%t3_0, %loop]
+  %c3_1 = phi <8 x double> [zeroinitializer, %entry], [%t3_1, %loop]
+  %odd = icmp ne i64 %m, %n
+  br i1 %odd, label %tail, label %exit
+tail:
+  %xT_p = getelementptr double, double* %x, i64 %m
+  %xT_q = bitcast double* %xT_p to <8 x double>*
+  %xT = load <8 x double>, <8 x double>* %xT_q, align 8
+  %wT0_p = getelementptr double, double* %y0, i64 %m
+  %wT0_q = bitcast double* %wT0_p to <8 x double>*
+  %wT0 = load <8 x double>, <8 x double>* %wT0_q, align 8
+  %tT0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT0, <8 x double> %xT, <8 x double> %c0_0)
+  %wT1_p = getelementptr double, double* %y1, i64 %m
+  %wT1_q = bitcast double* %wT1_p to <8 x double>*
+  %wT1 = load <8 x double>, <8 x double>* %wT1_q, align 8
+  %tT1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT1, <8 x double> %xT, <8 x double> %c1_0)
+  %wT2_p = getelementptr double, double* %y2, i64 %m
+  %wT2_q = bitcast double* %wT2_p to <8 x double>*
+  %wT2 = load <8 x double>, <8 x double>* %wT2_q, align 8
+  %tT2 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT2, <8 x double> %xT, <8 x double> %c2_0)
+  %wT3_p = getelementptr double, double* %y3, i64 %m
+  %wT3_q = bitcast double* %wT3_p to <8 x double>*
+  %wT3 = load <8 x double>, <8 x double>* %wT3_q, align 8
+  %tT3 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT3, <8 x double> %xT, <8 x double> %c3_0)
+  br label %exit
 exit:
-  %u0 = fadd reassoc nsz contract <8 x double> %t0_0, %t0_1
+  %f0 = phi <8 x double> [%tT0, %tail], [%c0_0, %mid]
+  %f1 = phi <8 x double> [%tT1, %tail], [%c1_0, %mid]
+  %f2 = phi <8 x double> [%tT2, %tail], [%c2_0, %mid]
+  %f3 = phi <8 x double> [%tT3, %tail], [%c3_0, %mid]
+  %u0 = fadd reassoc nsz contract <8 x double> %f0, %c0_1
   %e0 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u0)
   store double %e0, double* %o0p
-  %u1 = fadd reassoc nsz contract <8 x double> %t1_0, %t1_1
+  %u1 = fadd reassoc nsz contract <8 x double> %f1, %c1_1
   %e1 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u1)
   store double %e1, double* %o1p
-  %u2 = fadd reassoc nsz contract <8 x double> %t2_0, %t2_1
+  %u2 = fadd reassoc nsz contract <8 x double> %f2, %c2_1
   %e2 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u2)
   store double %e2, double* %o2p
-  %u3 = fadd reassoc nsz contract <8 x double> %t3_0, %t3_1
+  %u3 = fadd reassoc nsz contract <8 x double> %f3, %c3_1
   %e3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u3)
   store double %e3, double* %o3p
   ret void
@@ -186,7 +224,9 @@ entry:
   %b3s = load double, double* %b3p
   %b3_ = insertelement <8 x double> undef, double %b3s, i32 0
   %b3 = shufflevector <8 x double> %b3_, <8 x double> undef, <8 x i32> zeroinitializer
-  br label %loop
+  %m = and i64 %n, -16
+  %any = icmp sgt i64 %m, 0
+  br i1 %any, label %loop, label %mid
 loop:
   %i = phi i64 [0, %entry], [%inext, %loop]
   %s0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
@@ -207,35 +247,35 @@ loop:
   %w0_0_p = getelementptr double, double* %z0, i64 %i
   %w0_0_q = bitcast double* %w0_0_p to <8 x double>*
   %w0_0 = load <8 x double>, <8 x double>* %w0_0_q, align 8
-  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
+  %t0_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
   %w0_1_p = getelementptr double, double* %z0, i64 %i2
   %w0_1_q = bitcast double* %w0_1_p to <8 x double>*
   %w0_1 = load <8 x double>, <8 x double>* %w0_1_q, align 8
-  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
+  %t0_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
   %w1_0_p = getelementptr double, double* %z1, i64 %i
   %w1_0_q = bitcast double* %w1_0_p to <8 x double>*
   %w1_0 = load <8 x double>, <8 x double>* %w1_0_q, align 8
-  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
+  %t1_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
   %w1_1_p = getelementptr double, double* %z1, i64 %i2
   %w1_1_q = bitcast double* %w1_1_p to <8 x double>*
   %w1_1 = load <8 x double>, <8 x double>* %w1_1_q, align 8
-  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
+  %t1_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
   %w2_0_p = getelementptr double, double* %z2, i64 %i
   %w2_0_q = bitcast double* %w2_0_p to <8 x double>*
   %w2_0 = load <8 x double>, <8 x double>* %w2_0_q, align 8
-  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
+  %t2_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
   %w2_1_p = getelementptr double, double* %z2, i64 %i2
   %w2_1_q = bitcast double* %w2_1_p to <8 x double>*
   %w2_1 = load <8 x double>, <8 x double>* %w2_1_q, align 8
-  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
+  %t2_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
   %w3_0_p = getelementptr double, double* %z3, i64 %i
   %w3_0_q = bitcast double* %w3_0_p to <8 x double>*
   %w3_0 = load <8 x double>, <8 x double>* %w3_0_q, align 8
-  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
+  %t3_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
   %w3_1_p = getelementptr double, double* %z3, i64 %i2
   %w3_1_q = bitcast double* %w3_1_p to <8 x double>*
   %w3_1 = load <8 x double>, <8 x double>* %w3_1_q, align 8
-  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %t3_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
   %al_p = getelementptr double, double* %a, i64 %i
   %al_q = bitcast double* %al_p to <8 x double>*
   %al = load <8 x double>, <8 x double>* %al_q, align 8
@@ -283,19 +323,78 @@ loop:
   %r4h_sq = bitcast double* %r4h_sp to <8 x double>*
   store <8 x double> %r4h, <8 x double>* %r4h_sq, align 8
   %inext = add nuw nsw i64 %i, 16
-  %done = icmp sge i64 %inext, %n
-  br i1 %done, label %exit, label %loop
+  %done = icmp sge i64 %inext, %m
+  br i1 %done, label %mid, label %loop
+mid:
+  %c0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
+  %c0_1 = phi <8 x double> [zeroinitializer, %entry], [%t0_1, %loop]
+  %c1_0 = phi <8 x double> [zeroinitializer, %entry], [%t1_0, %loop]
+  %c1_1 = phi <8 x double> [zeroinitializer, %entry], [%t1_1, %loop]
+  %c2_0 = phi <8 x double> [zeroinitializer, %entry], [%t2_0, %loop]
+  %c2_1 = phi <8 x double> [zeroinitializer, %entry], [%t2_1, %loop]
+  %c3_0 = phi <8 x double> [zeroinitializer, %entry], [%t3_0, %loop]
+  %c3_1 = phi <8 x double> [zeroinitializer, %entry], [%t3_1, %loop]
+  %odd = icmp ne i64 %m, %n
+  br i1 %odd, label %tail, label %exit
+tail:
+  %xT_p = getelementptr double, double* %x, i64 %m
+  %xT_q = bitcast double* %xT_p to <8 x double>*
+  %xT = load <8 x double>, <8 x double>* %xT_q, align 8
+  %wT0_p = getelementptr double, double* %z0, i64 %m
+  %wT0_q = bitcast double* %wT0_p to <8 x double>*
+  %wT0 = load <8 x double>, <8 x double>* %wT0_q, align 8
+  %tT0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT0, <8 x double> %xT, <8 x double> %c0_0)
+  %wT1_p = getelementptr double, double* %z1, i64 %m
+  %wT1_q = bitcast double* %wT1_p to <8 x double>*
+  %wT1 = load <8 x double>, <8 x double>* %wT1_q, align 8
+  %tT1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT1, <8 x double> %xT, <8 x double> %c1_0)
+  %wT2_p = getelementptr double, double* %z2, i64 %m
+  %wT2_q = bitcast double* %wT2_p to <8 x double>*
+  %wT2 = load <8 x double>, <8 x double>* %wT2_q, align 8
+  %tT2 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT2, <8 x double> %xT, <8 x double> %c2_0)
+  %wT3_p = getelementptr double, double* %z3, i64 %m
+  %wT3_q = bitcast double* %wT3_p to <8 x double>*
+  %wT3 = load <8 x double>, <8 x double>* %wT3_q, align 8
+  %tT3 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT3, <8 x double> %xT, <8 x double> %c3_0)
+  %alT_p = getelementptr double, double* %a, i64 %m
+  %alT_q = bitcast double* %alT_p to <8 x double>*
+  %alT = load <8 x double>, <8 x double>* %alT_q, align 8
+  %r0T = select i1 %first, <8 x double> zeroinitializer, <8 x double> %alT
+  %v0T_p = getelementptr double, double* %y0, i64 %m
+  %v0T_q = bitcast double* %v0T_p to <8 x double>*
+  %v0T = load <8 x double>, <8 x double>* %v0T_q, align 8
+  %r1T = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0T, <8 x double> %b0, <8 x double> %r0T)
+  %v1T_p = getelementptr double, double* %y1, i64 %m
+  %v1T_q = bitcast double* %v1T_p to <8 x double>*
+  %v1T = load <8 x double>, <8 x double>* %v1T_q, align 8
+  %r2T = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1T, <8 x double> %b1, <8 x double> %r1T)
+  %v2T_p = getelementptr double, double* %y2, i64 %m
+  %v2T_q = bitcast double* %v2T_p to <8 x double>*
+  %v2T = load <8 x double>, <8 x double>* %v2T_q, align 8
+  %r3T = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2T, <8 x double> %b2, <8 x double> %r2T)
+  %v3T_p = getelementptr double, double* %y3, i64 %m
+  %v3T_q = bitcast double* %v3T_p to <8 x double>*
+  %v3T = load <8 x double>, <8 x double>* %v3T_q, align 8
+  %r4T = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3T, <8 x double> %b3, <8 x double> %r3T)
+  %r4T_sp = getelementptr double, double* %a, i64 %m
+  %r4T_sq = bitcast double* %r4T_sp to <8 x double>*
+  store <8 x double> %r4T, <8 x double>* %r4T_sq, align 8
+  br label %exit
 exit:
-  %u0 = fadd reassoc nsz contract <8 x double> %t0_0, %t0_1
+  %f0 = phi <8 x double> [%tT0, %tail], [%c0_0, %mid]
+  %f1 = phi <8 x double> [%tT1, %tail], [%c1_0, %mid]
+  %f2 = phi <8 x double> [%tT2, %tail], [%c2_0, %mid]
+  %f3 = phi <8 x double> [%tT3, %tail], [%c3_0, %mid]
+  %u0 = fadd reassoc nsz contract <8 x double> %f0, %c0_1
   %e0 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u0)
   store double %e0, double* %o0p
-  %u1 = fadd reassoc nsz contract <8 x double> %t1_0, %t1_1
+  %u1 = fadd reassoc nsz contract <8 x double> %f1, %c1_1
   %e1 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u1)
   store double %e1, double* %o1p
-  %u2 = fadd reassoc nsz contract <8 x double> %t2_0, %t2_1
+  %u2 = fadd reassoc nsz contract <8 x double> %f2, %c2_1
   %e2 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u2)
   store double %e2, double* %o2p
-  %u3 = fadd reassoc nsz contract <8 x double> %t3_0, %t3_1
+  %u3 = fadd reassoc nsz contract <8 x double> %f3, %c3_1
   %e3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u3)
   store double %e3, double* %o3p
   ret void
@@ -314,7 +413,9 @@ entry:
   %y1 = getelementptr float, float* %y0, i64 %n
   %y2 = getelementptr float, float* %y1, i64 %n
   %y3 = getelementptr float, float* %y2, i64 %n
-  br label %loop
+  %m = and i64 %n, -16
+  %any = icmp sgt i64 %m, 0
+  br i1 %any, label %loop, label %mid
 loop:
   %i = phi i64 [0, %entry], [%inext, %loop]
   %s0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
@@ -336,56 +437,96 @@ loop:
   %w0_0_q = bitcast float* %w0_0_p to <8 x float>*
   %w0_0_w = load <8 x float>, <8 x float>* %w0_0_q, align 4
   %w0_0 = fpext <8 x float> %w0_0_w to <8 x double>
-  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
+  %t0_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
   %w0_1_p = getelementptr float, float* %y0, i64 %i2
   %w0_1_q = bitcast float* %w0_1_p to <8 x float>*
   %w0_1_w = load <8 x float>, <8 x float>* %w0_1_q, align 4
   %w0_1 = fpext <8 x float> %w0_1_w to <8 x double>
-  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
+  %t0_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
   %w1_0_p = getelementptr float, float* %y1, i64 %i
   %w1_0_q = bitcast float* %w1_0_p to <8 x float>*
   %w1_0_w = load <8 x float>, <8 x float>* %w1_0_q, align 4
   %w1_0 = fpext <8 x float> %w1_0_w to <8 x double>
-  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
+  %t1_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
   %w1_1_p = getelementptr float, float* %y1, i64 %i2
   %w1_1_q = bitcast float* %w1_1_p to <8 x float>*
   %w1_1_w = load <8 x float>, <8 x float>* %w1_1_q, align 4
   %w1_1 = fpext <8 x float> %w1_1_w to <8 x double>
-  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
+  %t1_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
   %w2_0_p = getelementptr float, float* %y2, i64 %i
   %w2_0_q = bitcast float* %w2_0_p to <8 x float>*
   %w2_0_w = load <8 x float>, <8 x float>* %w2_0_q, align 4
   %w2_0 = fpext <8 x float> %w2_0_w to <8 x double>
-  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
+  %t2_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
   %w2_1_p = getelementptr float, float* %y2, i64 %i2
   %w2_1_q = bitcast float* %w2_1_p to <8 x float>*
   %w2_1_w = load <8 x float>, <8 x float>* %w2_1_q, align 4
   %w2_1 = fpext <8 x float> %w2_1_w to <8 x double>
-  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
+  %t2_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
   %w3_0_p = getelementptr float, float* %y3, i64 %i
   %w3_0_q = bitcast float* %w3_0_p to <8 x float>*
   %w3_0_w = load <8 x float>, <8 x float>* %w3_0_q, align 4
   %w3_0 = fpext <8 x float> %w3_0_w to <8 x double>
-  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
+  %t3_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
   %w3_1_p = getelementptr float, float* %y3, i64 %i2
   %w3_1_q = bitcast float* %w3_1_p to <8 x float>*
   %w3_1_w = load <8 x float>, <8 x float>* %w3_1_q, align 4
   %w3_1 = fpext <8 x float> %w3_1_w to <8 x double>
-  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %t3_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
   %inext = add nuw nsw i64 %i, 16
-  %done = icmp sge i64 %inext, %n
-  br i1 %done, label %exit, label %loop
+  %done = icmp sge i64 %inext, %m
+  br i1 %done, label %mid, label %loop
+mid:
+  %c0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
+  %c0_1 = phi <8 x double> [zeroinitializer, %entry], [%t0_1, %loop]
+  %c1_0 = phi <8 x double> [zeroinitializer, %entry], [%t1_0, %loop]
+  %c1_1 = phi <8 x double> [zeroinitializer, %entry], [%t1_1, %loop]
+  %c2_0 = phi <8 x double> [zeroinitializer, %entry], [%t2_0, %loop]
+  %c2_1 = phi <8 x double> [zeroinitializer, %entry], [%t2_1, %loop]
+  %c3_0 = phi <8 x double> [zeroinitializer, %entry], [%t3_0, %loop]
+  %c3_1 = phi <8 x double> [zeroinitializer, %entry], [%t3_1, %loop]
+  %odd = icmp ne i64 %m, %n
+  br i1 %odd, label %tail, label %exit
+tail:
+  %xT_p = getelementptr double, double* %x, i64 %m
+  %xT_q = bitcast double* %xT_p to <8 x double>*
+  %xT = load <8 x double>, <8 x double>* %xT_q, align 8
+  %wT0_p = getelementptr float, float* %y0, i64 %m
+  %wT0_q = bitcast float* %wT0_p to <8 x float>*
+  %wT0_w = load <8 x float>, <8 x float>* %wT0_q, align 4
+  %wT0 = fpext <8 x float> %wT0_w to <8 x double>
+  %tT0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT0, <8 x double> %xT, <8 x double> %c0_0)
+  %wT1_p = getelementptr float, float* %y1, i64 %m
+  %wT1_q = bitcast float* %wT1_p to <8 x float>*
+  %wT1_w = load <8 x float>, <8 x float>* %wT1_q, align 4
+  %wT1 = fpext <8 x float> %wT1_w to <8 x double>
+  %tT1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT1, <8 x double> %xT, <8 x double> %c1_0)
+  %wT2_p = getelementptr float, float* %y2, i64 %m
+  %wT2_q = bitcast float* %wT2_p to <8 x float>*
+  %wT2_w = load <8 x float>, <8 x float>* %wT2_q, align 4
+  %wT2 = fpext <8 x float> %wT2_w to <8 x double>
+  %tT2 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT2, <8 x double> %xT, <8 x double> %c2_0)
+  %wT3_p = getelementptr float, float* %y3, i64 %m
+  %wT3_q = bitcast float* %wT3_p to <8 x float>*
+  %wT3_w = load <8 x float>, <8 x float>* %wT3_q, align 4
+  %wT3 = fpext <8 x float> %wT3_w to <8 x double>
+  %tT3 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT3, <8 x double> %xT, <8 x double> %c3_0)
+  br label %exit
 exit:
-  %u0 = fadd reassoc nsz contract <8 x double> %t0_0, %t0_1
+  %f0 = phi <8 x double> [%tT0, %tail], [%c0_0, %mid]
+  %f1 = phi <8 x double> [%tT1, %tail], [%c1_0, %mid]
+  %f2 = phi <8 x double> [%tT2, %tail], [%c2_0, %mid]
+  %f3 = phi <8 x double> [%tT3, %tail], [%c3_0, %mid]
+  %u0 = fadd reassoc nsz contract <8 x double> %f0, %c0_1
   %e0 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u0)
   store double %e0, double* %o0p
-  %u1 = fadd reassoc nsz contract <8 x double> %t1_0, %t1_1
+  %u1 = fadd reassoc nsz contract <8 x double> %f1, %c1_1
   %e1 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u1)
   store double %e1, double* %o1p
-  %u2 = fadd reassoc nsz contract <8 x double> %t2_0, %t2_1
+  %u2 = fadd reassoc nsz contract <8 x double> %f2, %c2_1
   %e2 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u2)
   store double %e2, double* %o2p
-  %u3 = fadd reassoc nsz contract <8 x double> %t3_0, %t3_1
+  %u3 = fadd reassoc nsz contract <8 x double> %f3, %c3_1
   %e3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u3)
   store double %e3, double* %o3p
   ret void
@@ -492,7 +633,9 @@ entry:
   %b3s = load double, double* %b3p
   %b3_ = insertelement <8 x double> undef, double %b3s, i32 0
   %b3 = shufflevector <8 x double> %b3_, <8 x double> undef, <8 x i32> zeroinitializer
-  br label %loop
+  %m = and i64 %n, -16
+  %any = icmp sgt i64 %m, 0
+  br i1 %any, label %loop, label %mid
 loop:
   %i = phi i64 [0, %entry], [%inext, %loop]
   %s0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
@@ -514,42 +657,42 @@ loop:
   %w0_0_q = bitcast float* %w0_0_p to <8 x float>*
   %w0_0_w = load <8 x float>, <8 x float>* %w0_0_q, align 4
   %w0_0 = fpext <8 x float> %w0_0_w to <8 x double>
-  %t0_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
+  %t0_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_0, <8 x double> %x0, <8 x double> %s0_0)
   %w0_1_p = getelementptr float, float* %z0, i64 %i2
   %w0_1_q = bitcast float* %w0_1_p to <8 x float>*
   %w0_1_w = load <8 x float>, <8 x float>* %w0_1_q, align 4
   %w0_1 = fpext <8 x float> %w0_1_w to <8 x double>
-  %t0_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
+  %t0_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w0_1, <8 x double> %x1, <8 x double> %s0_1)
   %w1_0_p = getelementptr float, float* %z1, i64 %i
   %w1_0_q = bitcast float* %w1_0_p to <8 x float>*
   %w1_0_w = load <8 x float>, <8 x float>* %w1_0_q, align 4
   %w1_0 = fpext <8 x float> %w1_0_w to <8 x double>
-  %t1_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
+  %t1_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_0, <8 x double> %x0, <8 x double> %s1_0)
   %w1_1_p = getelementptr float, float* %z1, i64 %i2
   %w1_1_q = bitcast float* %w1_1_p to <8 x float>*
   %w1_1_w = load <8 x float>, <8 x float>* %w1_1_q, align 4
   %w1_1 = fpext <8 x float> %w1_1_w to <8 x double>
-  %t1_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
+  %t1_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w1_1, <8 x double> %x1, <8 x double> %s1_1)
   %w2_0_p = getelementptr float, float* %z2, i64 %i
   %w2_0_q = bitcast float* %w2_0_p to <8 x float>*
   %w2_0_w = load <8 x float>, <8 x float>* %w2_0_q, align 4
   %w2_0 = fpext <8 x float> %w2_0_w to <8 x double>
-  %t2_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
+  %t2_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_0, <8 x double> %x0, <8 x double> %s2_0)
   %w2_1_p = getelementptr float, float* %z2, i64 %i2
   %w2_1_q = bitcast float* %w2_1_p to <8 x float>*
   %w2_1_w = load <8 x float>, <8 x float>* %w2_1_q, align 4
   %w2_1 = fpext <8 x float> %w2_1_w to <8 x double>
-  %t2_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
+  %t2_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w2_1, <8 x double> %x1, <8 x double> %s2_1)
   %w3_0_p = getelementptr float, float* %z3, i64 %i
   %w3_0_q = bitcast float* %w3_0_p to <8 x float>*
   %w3_0_w = load <8 x float>, <8 x float>* %w3_0_q, align 4
   %w3_0 = fpext <8 x float> %w3_0_w to <8 x double>
-  %t3_0 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
+  %t3_0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_0, <8 x double> %x0, <8 x double> %s3_0)
   %w3_1_p = getelementptr float, float* %z3, i64 %i2
   %w3_1_q = bitcast float* %w3_1_p to <8 x float>*
   %w3_1_w = load <8 x float>, <8 x float>* %w3_1_q, align 4
   %w3_1 = fpext <8 x float> %w3_1_w to <8 x double>
-  %t3_1 = call reassoc nsz contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
+  %t3_1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %w3_1, <8 x double> %x1, <8 x double> %s3_1)
   %al_p = getelementptr double, double* %a, i64 %i
   %al_q = bitcast double* %al_p to <8 x double>*
   %al = load <8 x double>, <8 x double>* %al_q, align 8
@@ -605,19 +748,86 @@ loop:
   %r4h_sq = bitcast double* %r4h_sp to <8 x double>*
   store <8 x double> %r4h, <8 x double>* %r4h_sq, align 8
   %inext = add nuw nsw i64 %i, 16
-  %done = icmp sge i64 %inext, %n
-  br i1 %done, label %exit, label %loop
+  %done = icmp sge i64 %inext, %m
+  br i1 %done, label %mid, label %loop
+mid:
+  %c0_0 = phi <8 x double> [zeroinitializer, %entry], [%t0_0, %loop]
+  %c0_1 = phi <8 x double> [zeroinitializer, %entry], [%t0_1, %loop]
+  %c1_0 = phi <8 x double> [zeroinitializer, %entry], [%t1_0, %loop]
+  %c1_1 = phi <8 x double> [zeroinitializer, %entry], [%t1_1, %loop]
+  %c2_0 = phi <8 x double> [zeroinitializer, %entry], [%t2_0, %loop]
+  %c2_1 = phi <8 x double> [zeroinitializer, %entry], [%t2_1, %loop]
+  %c3_0 = phi <8 x double> [zeroinitializer, %entry], [%t3_0, %loop]
+  %c3_1 = phi <8 x double> [zeroinitializer, %entry], [%t3_1, %loop]
+  %odd = icmp ne i64 %m, %n
+  br i1 %odd, label %tail, label %exit
+tail:
+  %xT_p = getelementptr double, double* %x, i64 %m
+  %xT_q = bitcast double* %xT_p to <8 x double>*
+  %xT = load <8 x double>, <8 x double>* %xT_q, align 8
+  %wT0_p = getelementptr float, float* %z0, i64 %m
+  %wT0_q = bitcast float* %wT0_p to <8 x float>*
+  %wT0_w = load <8 x float>, <8 x float>* %wT0_q, align 4
+  %wT0 = fpext <8 x float> %wT0_w to <8 x double>
+  %tT0 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT0, <8 x double> %xT, <8 x double> %c0_0)
+  %wT1_p = getelementptr float, float* %z1, i64 %m
+  %wT1_q = bitcast float* %wT1_p to <8 x float>*
+  %wT1_w = load <8 x float>, <8 x float>* %wT1_q, align 4
+  %wT1 = fpext <8 x float> %wT1_w to <8 x double>
+  %tT1 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT1, <8 x double> %xT, <8 x double> %c1_0)
+  %wT2_p = getelementptr float, float* %z2, i64 %m
+  %wT2_q = bitcast float* %wT2_p to <8 x float>*
+  %wT2_w = load <8 x float>, <8 x float>* %wT2_q, align 4
+  %wT2 = fpext <8 x float> %wT2_w to <8 x double>
+  %tT2 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT2, <8 x double> %xT, <8 x double> %c2_0)
+  %wT3_p = getelementptr float, float* %z3, i64 %m
+  %wT3_q = bitcast float* %wT3_p to <8 x float>*
+  %wT3_w = load <8 x float>, <8 x float>* %wT3_q, align 4
+  %wT3 = fpext <8 x float> %wT3_w to <8 x double>
+  %tT3 = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %wT3, <8 x double> %xT, <8 x double> %c3_0)
+  %alT_p = getelementptr double, double* %a, i64 %m
+  %alT_q = bitcast double* %alT_p to <8 x double>*
+  %alT = load <8 x double>, <8 x double>* %alT_q, align 8
+  %r0T = select i1 %first, <8 x double> zeroinitializer, <8 x double> %alT
+  %v0T_p = getelementptr float, float* %y0, i64 %m
+  %v0T_q = bitcast float* %v0T_p to <8 x float>*
+  %v0T_w = load <8 x float>, <8 x float>* %v0T_q, align 4
+  %v0T = fpext <8 x float> %v0T_w to <8 x double>
+  %r1T = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v0T, <8 x double> %b0, <8 x double> %r0T)
+  %v1T_p = getelementptr float, float* %y1, i64 %m
+  %v1T_q = bitcast float* %v1T_p to <8 x float>*
+  %v1T_w = load <8 x float>, <8 x float>* %v1T_q, align 4
+  %v1T = fpext <8 x float> %v1T_w to <8 x double>
+  %r2T = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v1T, <8 x double> %b1, <8 x double> %r1T)
+  %v2T_p = getelementptr float, float* %y2, i64 %m
+  %v2T_q = bitcast float* %v2T_p to <8 x float>*
+  %v2T_w = load <8 x float>, <8 x float>* %v2T_q, align 4
+  %v2T = fpext <8 x float> %v2T_w to <8 x double>
+  %r3T = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v2T, <8 x double> %b2, <8 x double> %r2T)
+  %v3T_p = getelementptr float, float* %y3, i64 %m
+  %v3T_q = bitcast float* %v3T_p to <8 x float>*
+  %v3T_w = load <8 x float>, <8 x float>* %v3T_q, align 4
+  %v3T = fpext <8 x float> %v3T_w to <8 x double>
+  %r4T = call contract <8 x double> @llvm.fmuladd.v8f64(<8 x double> %v3T, <8 x double> %b3, <8 x double> %r3T)
+  %r4T_sp = getelementptr double, double* %a, i64 %m
+  %r4T_sq = bitcast double* %r4T_sp to <8 x double>*
+  store <8 x double> %r4T, <8 x double>* %r4T_sq, align 8
+  br label %exit
 exit:
-  %u0 = fadd reassoc nsz contract <8 x double> %t0_0, %t0_1
+  %f0 = phi <8 x double> [%tT0, %tail], [%c0_0, %mid]
+  %f1 = phi <8 x double> [%tT1, %tail], [%c1_0, %mid]
+  %f2 = phi <8 x double> [%tT2, %tail], [%c2_0, %mid]
+  %f3 = phi <8 x double> [%tT3, %tail], [%c3_0, %mid]
+  %u0 = fadd reassoc nsz contract <8 x double> %f0, %c0_1
   %e0 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u0)
   store double %e0, double* %o0p
-  %u1 = fadd reassoc nsz contract <8 x double> %t1_0, %t1_1
+  %u1 = fadd reassoc nsz contract <8 x double> %f1, %c1_1
   %e1 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u1)
   store double %e1, double* %o1p
-  %u2 = fadd reassoc nsz contract <8 x double> %t2_0, %t2_1
+  %u2 = fadd reassoc nsz contract <8 x double> %f2, %c2_1
   %e2 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u2)
   store double %e2, double* %o2p
-  %u3 = fadd reassoc nsz contract <8 x double> %t3_0, %t3_1
+  %u3 = fadd reassoc nsz contract <8 x double> %f3, %c3_1
   %e3 = call reassoc nsz contract double @llvm.vector.reduce.fadd.v8f64(double 0.0, <8 x double> %u3)
   store double %e3, double* %o3p
   ret void

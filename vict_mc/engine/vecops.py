@@ -13,7 +13,11 @@ Why these exist (measured on Taichi 1.7.4, CPU; reports/performance.md):
 * Taichi's JIT prefers 256-bit vectors on AVX-512 CPUs, and Taichi inlines linked functions
   into the kernel, whose preference then applies. So the loops here are written with explicit
   512-bit vectors (``<8 x double>``), which LLVM keeps (on AVX2 it splits them in two). The
-  lengths ``n`` must be multiples of 16 (``layout.PAD``).
+  lengths ``n`` must be multiples of 8 (``layout.PAD_N``, ``PAD_K``); the dot products take 16
+  a trip and the last 8 after the loop where n is an odd multiple of 8.
+* The dot products' multiply-adds carry no ``reassoc`` flag: with it, LLVM reordered the sums of
+  the loops it unrolled fully (n <= 40 as a compile-time constant), so a row's dot product
+  depended on its padded length in the last bits (``tests/test_vecops.py``).
 
 Taichi's bitcode call passes only local variables, by pointer, so arrays come as addresses
 (``i64``). Taichi does not know that a call writes memory: after a call that writes ``st`` the
@@ -44,9 +48,9 @@ declare <8 x double> @llvm.fmuladd.v8f64(<8 x double>, <8 x double>, <8 x double
 declare double @llvm.vector.reduce.fadd.v8f64(double, <8 x double>)
 """
 
-W = 8  # doubles a vector: 512 bits (n must be a multiple of 2 W: layout.PAD)
+W = 8  # doubles a vector: 512 bits (n must be a multiple of W: layout.PAD_N, PAD_K)
 V8 = f"<{W} x double>"
-FMA = f"call reassoc nsz contract {V8} @llvm.fmuladd.v{W}f64"
+FMA = f"call contract {V8} @llvm.fmuladd.v{W}f64"  # no reassoc: LLVM would reorder the chains it unrolls
 REDUCE = f"call reassoc nsz contract double @llvm.vector.reduce.fadd.v{W}f64(double 0.0, {V8}"
 
 
@@ -127,28 +131,60 @@ def _axpy_body(t: str, R: int, i: str = "%i", tag: str = "") -> str:
     return out + _vstore(f"r{R}{tag}", "%a", i)
 
 
-def _dot_parts(t: str, R: int, rows: str) -> tuple[str, str, str]:
-    """The phis, loop body and exit of out_r = sum_i rows_r[i] x[i] with two accumulators a row
-    (2 W elements a trip, hiding the FMA latency); the body defines %i2 = i + W."""
-    phis, ends = "", ""
+def _dot_parts(t: str, R: int, rows: str) -> tuple[str, str, str, str]:
+    """The phis, loop body, tail and exit of out_r = sum_i rows_r[i] x[i] with two accumulators a
+    row (2 W elements a trip, hiding the FMA latency; the body defines %i2 = i + W); where n is
+    an odd multiple of W, the tail adds the last W into the first accumulator, as a trip over
+    zero padding to a multiple of 2 W would (bit for bit: the second accumulator's share of it
+    would have been zeros)."""
+    phis, tail, ends = "", _vload("xT", "%x", "f64", "%m"), ""
     body = f"  %i2 = add i64 %i, {W}\n" + _vload("x0", "%x", "f64", "%i") + _vload("x1", "%x", "f64", "%i2")
     for r in range(R):
         for h in range(2):
             phis += f"  %s{r}_{h} = phi {V8} [zeroinitializer, %entry], [%t{r}_{h}, %loop]\n"
             body += _vload(f"w{r}_{h}", f"%{rows}{r}", t, "%i2" if h else "%i")
             body += f"  %t{r}_{h} = {FMA}({V8} %w{r}_{h}, {V8} %x{h}, {V8} %s{r}_{h})\n"
-        ends += f"  %u{r} = fadd reassoc nsz contract {V8} %t{r}_0, %t{r}_1\n"
+        tail += _vload(f"wT{r}", f"%{rows}{r}", t, "%m")
+        tail += f"  %tT{r} = {FMA}({V8} %wT{r}, {V8} %xT, {V8} %c{r}_0)\n"
+        ends += f"  %u{r} = fadd reassoc nsz contract {V8} %f{r}, %c{r}_1\n"
         ends += f"  %e{r} = {REDUCE} %u{r})\n  store double %e{r}, double* %o{r}p\n"
-    return phis, body, ends
+    return phis, body, tail, ends
+
+
+def _pair_loop(R: int, phis: str, body: str, tail: str, ends: str) -> str:
+    """A loop over i = 0, 2 W, 4 W, ... < m = n rounded down to 2 W (none if m = 0), then the
+    tail at i = m if n is an odd multiple of W; the accumulators %s<r>_<h> reach the tail as
+    %c<r>_<h>, and the first as %f<r> after it. n is a compile-time constant once Taichi inlines
+    the call, so the branches fold away."""
+    mid = "".join(f"  %c{r}_{h} = phi {V8} [zeroinitializer, %entry], [%t{r}_{h}, %loop]\n"
+                  for r in range(R) for h in range(2))  # fmt: skip
+    fin = "".join(f"  %f{r} = phi {V8} [%tT{r}, %tail], [%c{r}_0, %mid]\n" for r in range(R))
+    return f"""  %m = and i64 %n, -{2 * W}
+  %any = icmp sgt i64 %m, 0
+  br i1 %any, label %loop, label %mid
+loop:
+  %i = phi i64 [0, %entry], [%inext, %loop]
+{phis}{body}  %inext = add nuw nsw i64 %i, {2 * W}
+  %done = icmp sge i64 %inext, %m
+  br i1 %done, label %mid, label %loop
+mid:
+{mid}  %odd = icmp ne i64 %m, %n
+  br i1 %odd, label %tail, label %exit
+tail:
+{tail}  br label %exit
+exit:
+{fin}{ends}  ret void
+}}
+"""
 
 
 def dot(t: str, R: int) -> str:
     """out_r = sum_i y[r n + i] x[i]: R rows of a table against one float64 row."""
     head = _define(f"dot{R}_{t}", ["i64* %yp", "i64* %xp", "i32* %np", *_scalars("o", R)],
                    _ptr("y", TYPES[t]) + _ptr("x", "double"))  # fmt: skip
-    phis, body, ends = _dot_parts(t, R, "y")
+    phis, body, tail, ends = _dot_parts(t, R, "y")
     doc = f"\n; out_r = sum_i y[r n + i] x[i], 0 <= r < {R}: rows of a {t} table against a float64 row"
-    return doc + head + _rows("y", t, R) + _loop(body, 2 * W, phis, ends)
+    return doc + head + _rows("y", t, R) + _pair_loop(R, phis, body, tail, ends)
 
 
 def dot_axpy(t: str, R: int) -> str:
@@ -160,11 +196,12 @@ def dot_axpy(t: str, R: int) -> str:
     head = _define(f"dot_axpy{R}_{t}", params,
                    _ptr("a", "double") + _ptr("y", TYPES[t]) + _ptr("z", TYPES[t]) + _ptr("x", "double"))  # fmt: skip
     setup = _rows("y", t, R) + _rows("z", t, R) + _first() + "".join(_broadcast(f"b{r}") for r in range(R))
-    phis, body, ends = _dot_parts(t, R, "z")
+    phis, body, tail, ends = _dot_parts(t, R, "z")
     body += _axpy_body(t, R) + _axpy_body(t, R, "%i2", "h")
+    tail += _axpy_body(t, R, "%m", "T")
     doc = (f"\n; a[i] = (first ? 0 : a[i]) + sum_r y[r n + i] s_r and out_r = sum_i z[r n + i] x[i], 0 <= r < {R}:"
            f"\n; axpy{R}_{t} and dot{R}_{t} in one loop")  # fmt: skip
-    return doc + head + setup + _loop(body, 2 * W, phis, ends)
+    return doc + head + setup + _pair_loop(R, phis, body, tail, ends)
 
 
 def axpy(t: str, R: int) -> str:
