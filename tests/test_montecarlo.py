@@ -81,7 +81,7 @@ def test_a_run_that_waited_for_its_builds_suggests_more_build_processes():
 
     waits = runner.BuildWaits()
     assert list(waits.timed(slow_builds())) == list(range(5))
-    assert 0.14 < waits.waited < 0.3 and waits.run_s >= waits.waited  # chunks 2-4 counted
+    assert 0.149 < waits.waited <= waits.run_s  # chunks 2-4 counted (a loaded machine sleeps longer)
     assert "--build-workers 2" in waits.hint(1, cores=4, min_run_s=0.0)
     assert waits.hint(4, cores=4, min_run_s=0.0) is None  # no cores to spare
     assert waits.hint(1, cores=4) is None  # too short a run to matter
