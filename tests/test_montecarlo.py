@@ -1,6 +1,7 @@
 """Monte-Carlo studies: determinism across chunking and threads, resume after SIGKILL,
 failures that stay local, rerun, and bad study files."""
 
+import copy
 import os
 import signal
 import subprocess
@@ -104,6 +105,24 @@ def test_designs_cover_the_marginals(tmp_path, design):
     if design == "latin-hypercube":  # one sample in each of the 64 equal-probability strata
         strata = np.floor((speed - 60) / 60 * 64).astype(int)
         assert sorted(strata) == list(range(64))
+
+
+def test_an_instance_leaves_the_study_as_it_was(tmp_path):
+    # Study.resolved copies only the tables on the paths it sets: instances must not see each other
+    study = load_study(study_file(tmp_path, n=4))
+    before = copy.deepcopy(study.base)
+    def plain(i):  # the instance's scalar parameters (its arrays compare by identity)
+        c = study.instance(i).case
+        return c.vehicle, c.track, c.solver, c.irregularities[0]
+
+    cases = [plain(i) for i in range(4)]
+    assert study.base == before
+    assert len({v.v for v, *_ in cases}) == 4 and len({joint.angle_rad for *_, joint in cases}) == 4
+    tree = study.resolved({"irregularity.0.angle_rad": 0.02, "vehicle.speed_kmh": 99.0})
+    assert tree["irregularity"][0]["angle_rad"] == 0.02 and tree["vehicle"]["speed_kmh"] == 99.0
+    assert tree["track"] is study.base["track"]  # not on a set path: shared
+    assert study.base == before
+    assert [plain(i) for i in range(4)] == cases  # the same again
 
 
 def test_killed_run_resumes_to_the_same_table(tmp_path):

@@ -167,10 +167,11 @@ def track_matrices(sup: Supports, Y: np.ndarray, omega2: np.ndarray, Kb: np.ndar
         (Kt, sup.Kp, kb, sup.Kf, sup.Kw),
         (Ct, sup.Cp, sup.Cb, sup.Cf, sup.Cw),
     ):
-        # pad: e = Y_i·q - Zs_i
-        mat[np.ix_(iq, iq)] += Y.T @ (pad[:, None] * Y)
-        mat[np.ix_(iq, i_s)] -= Y.T * pad
-        mat[np.ix_(i_s, iq)] -= (Y.T * pad).T
+        # pad: e = Y_i·q - Zs_i (blocks by slices: np.ix_ took a third of the assembly)
+        q, zs = slice(0, K), slice(K, K + N)
+        mat[q, q] += Y.T @ (pad[:, None] * Y)
+        mat[q, zs] -= Y.T * pad
+        mat[zs, q] -= (Y.T * pad).T
         mat[i_s, i_s] += pad
         # ballast: e = Zs_i - Zb_i
         mat[i_s, i_s] += bal
@@ -221,11 +222,12 @@ def _linear_system(
     C, Kmat = np.zeros((n, n)), np.zeros((n, n))
     C[:N_VEH, :N_VEH], Kmat[:N_VEH, :N_VEH] = Cv, Kv
     C[N_VEH:, N_VEH:], Kmat[N_VEH:, N_VEH:] = Ct, Kt
+    wq = slice(6, N_VEH + K)  # the wheels' and the modes' DOFs: the only ones a Hertz spring couples
     for j in range(4):  # e = Zwj - Yw_j·q
-        g = np.zeros(n)
+        g = np.zeros(N_VEH + K)
         g[6 + j] = 1.0
-        g[N_VEH : N_VEH + K] = -Yw[j]
-        Kmat += kH * np.outer(g, g)
+        g[N_VEH:] = -Yw[j]
+        Kmat[wq, wq] += kH * np.outer(g[wq], g[wq])
     return M, C, Kmat
 
 
@@ -333,9 +335,10 @@ class _Definiteness:
 
 
 def _stability_pencil(M, C, K, psi: float, phi: float):
-    """a, b and the mass-scaled Ks, Cs of the matrix I - a dt² Ks - b dt Cs (see stable_step)."""
+    """a, b and the mass-scaled Ks, Cs of the matrix I - a dt² Ks - b dt Cs (see stable_step),
+    Ks and Cs in Fortran order (see :func:`_definite`)."""
     Mh = 1.0 / np.sqrt(M)
-    return psi - phi / 2, 0.5 + phi, Mh[:, None] * K * Mh, Mh[:, None] * C * Mh
+    return psi - phi / 2, 0.5 + phi, np.asfortranarray(Mh[:, None] * K * Mh), np.asfortranarray(Mh[:, None] * C * Mh)
 
 
 def _definite(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, dt: float, work: np.ndarray | None = None) -> bool:
@@ -344,6 +347,8 @@ def _definite(a: float, b: float, Ks: np.ndarray, Cs: np.ndarray, dt: float, wor
     LAPACK's dpotrf in place in ``work`` (Fortran order, reused by the bisection): half the time
     of ``np.linalg.cholesky``, which copies and raises. A quarter of a Monte-Carlo instance's
     build is this factorisation (half, before :class:`_Definiteness` answered most midpoints).
+    Ks and Cs in Fortran order too (as :func:`_stability_pencil` gives them): filled from C-order
+    ones, ``work`` took 40 % of the time.
     """
     n = len(Ks)
     A = np.empty((n, n), order="F") if work is None else work

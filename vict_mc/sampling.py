@@ -137,11 +137,20 @@ class Distribution:
         out = self._frozen.ppf(u)
         return out.astype(int) if self.kind == "integers" else out
 
+    @functools.cached_property
+    def median(self):
+        """The value at probability 1/2 (kept: a study asks it of every instance)."""
+        value = self.ppf(np.array([0.5]))[0]
+        return value.item() if isinstance(value, np.generic) else value
+
     def lower(self, prob: float = 1e-9) -> float:
-        """The value below which the distribution puts probability ``prob``."""
+        """The value below which the distribution puts probability ``prob`` (kept, as ``median``)."""
         if self.kind == "choice":
             return float(min(self.params["values"]))
-        return float(self._frozen.ppf(prob))
+        memo = self.__dict__.setdefault("_lower", {})  # (frozen: the instance dict, as cached_property)
+        if prob not in memo:
+            memo[prob] = float(self._frozen.ppf(prob))
+        return memo[prob]
 
 
 def design_unit(kind: str, n: int, d: int, seed: int) -> np.ndarray:

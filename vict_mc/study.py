@@ -15,7 +15,6 @@ the key (:class:`StudyError`).
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import difflib
 import functools
@@ -177,8 +176,9 @@ class Study:
         return {k: table[k].to_numpy() for k in table.columns if k != "instance"}
 
     def resolved(self, point: dict[str, Any] | None = None) -> dict[str, Any]:
-        """The base parameters with some dotted paths set."""
-        tree = copy.deepcopy(self.base)
+        """The base parameters with some dotted paths set: the tables and lists on those paths
+        are new, the rest is the base's own (read only; a deep copy took 5 % of a build)."""
+        tree = dict(self.base)
         for path, value in (point or {}).items():
             _set(tree, path, value)
         return tree
@@ -438,10 +438,15 @@ def _valid_keys(tree: dict, prefix: list[str]) -> list[str]:
 
 
 def _set(tree: dict, dotted: str, value: Any) -> None:
+    """Set a dotted path (list items by index) in ``tree``, copying each table or list on the
+    way down first, so that the children ``tree`` shares with another stay as they were."""
     parts = dotted.split(".")
     node: Any = tree
     for part in parts[:-1]:
-        node = node[int(part)] if isinstance(node, list) else node.setdefault(part, {})
+        key = int(part) if isinstance(node, list) else part
+        child = node[key] if isinstance(node, list) else node.setdefault(key, {})
+        child = node[key] = type(child)(child)
+        node = child
     key = int(parts[-1]) if isinstance(node, list) else parts[-1]
     node[key] = _plain(value)
 
@@ -482,7 +487,7 @@ def _track_fields(table: dict, file: Path) -> tuple[dict, tf.TrackFields]:
         dist = _distribution(json.dumps(value, sort_keys=True), f"track.{key}")
         fld = tf.SleeperField(dist, value.get("correlation_m"))
         if key in nominal:  # the nominal value is the field's median
-            nominal[key] = float(fld.dist.ppf(np.array([0.5]))[0])
+            nominal[key] = float(fld.dist.median)
         if key == "spacing_m":
             spec["spacing"] = fld
         elif key == "ballast_density_kg_m3":
