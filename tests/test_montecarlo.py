@@ -111,6 +111,7 @@ def test_an_instance_leaves_the_study_as_it_was(tmp_path):
     # Study.resolved copies only the tables on the paths it sets: instances must not see each other
     study = load_study(study_file(tmp_path, n=4))
     before = copy.deepcopy(study.base)
+
     def plain(i):  # the instance's scalar parameters (its arrays compare by identity)
         c = study.instance(i).case
         return c.vehicle, c.track, c.solver, c.irregularities[0]
