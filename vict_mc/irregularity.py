@@ -190,6 +190,7 @@ class Profile:
         _require(s.ndim == 1 and s.size >= 2 and s.shape == z.shape, key, "expected >= 2 (x, z) rows")
         _require(bool(np.all(np.isfinite(s)) and np.all(np.isfinite(z))), key, "non-finite value")
         _require(bool(np.all(np.diff(s) > 0)), key, "x must be strictly increasing")
+        self.__dict__["_points"] = (s, z)  # as arrays, for track_z0 (converting took 5 % of a build)
 
     @classmethod
     def from_csv(cls, path: str | Path) -> Profile:
@@ -208,7 +209,7 @@ class Profile:
         return cls(tuple(data[:, 0]), tuple(data[:, 1]), source=str(path))
 
     def track_z0(self, s: np.ndarray) -> np.ndarray:
-        return np.interp(np.asarray(s, float), self.s_m, self.z_m)
+        return np.interp(np.asarray(s, float), *self._points)
 
     def track_breakpoints(self) -> list[float]:
         return list(self.s_m)  # a polyline has a kink at every point

@@ -130,11 +130,12 @@ def run(study: Study, out: Path, *, chunk_size: int | None = None, threads: int 
 
         distributed.run_chunks(dask, study, out, todo, threads=threads, bar=bar, quiet=quiet)
     else:
-        threads = runtime.init(threads)
-        meta = _metadata(study, threads)
         workers = build_workers or default_build_workers()
-        waits = BuildWaits()
+        waits, meta = BuildWaits(), None
         for c, idx, built in waits.timed(_prefetched_builds(study, todo, workers)):
+            if meta is None:  # Taichi starts after the build processes, which import for a second
+                threads = runtime.init(threads)
+                meta = _metadata(study, threads)
             write_chunk(compute_chunk(study, idx, threads, built), out, c, meta)
             bar.update(len(idx))
         hint = waits.hint(workers, runtime.default_threads())
