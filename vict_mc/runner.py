@@ -97,7 +97,7 @@ def default_build_workers() -> int:
     The kernel's threads (one a core) and the build processes share the cores, so w build
     processes keep the kernel fed when w / C >= b / k (C cores, b and k the core time of an
     instance's build and of its kernel run). For the Monte-Carlo study here b / k is about 1/2
-    (7.6 ms against 16 ms), which would make it C / 2; the default stays at C / 4 because that
+    (6.5 ms against 15 ms), which would make it C / 2; the default stays at C / 4 because that
     model is measured on 2 cores only (where both give one process) and each build process holds
     about 270 MB. A run whose kernel waited for builds says so (:class:`BuildWaits`)."""
     return max(1, runtime.default_threads() // 4)
@@ -164,7 +164,11 @@ def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
     ``workers`` other processes while the caller runs chunk c's kernel. Building takes about
     half of a Monte-Carlo run's CPU time; overlapped with the kernel, the run's wall time is
     about the sum of the two's CPU time over the cores. The first chunk is built here, while
-    those processes start (a second or so of imports) and build the next ones."""
+    those processes start (a second or so of imports) and build the next ones.
+
+    Taichi holds the GIL for the whole of a launch, so the pool's threads send a request (and
+    take in a result) only between launches: keep what goes to these processes small. Sending
+    them each chunk's results to make its tables left them idle (reports/performance.md, 36b)."""
     items = list(todo.items())
     if len(items) < 2:
         for c, idx in items:
