@@ -5,9 +5,10 @@ REV out into a temporary git worktree; in each tree, in its own process, builds 
 instances of the Monte-Carlo studies (``studies/mc_*.toml``) and the representative model of
 ``vict-mc bench`` at two sizes, runs them through the kernel, and saves the built models'
 initial states and time steps, the kernel's histories, running metrics and force windows, and
-the metrics table's values.
+the metrics table's values, column by column.
 Prints whether every array is equal to the last bit (else the largest difference relative to
-the array's largest value) and each tree's build time an instance. For kernel or assembly
+the array's largest value) and each tree's build time an instance; a metric column only this
+tree has is listed, not compared (one only the base has is a difference). For kernel or assembly
 changes that should leave the numbers alone; quoted in reports/performance_log.md.
 """
 
@@ -56,8 +57,9 @@ for name in sys.argv[3:]:
 models += [(f"bench{rail:.0f}m", bench.representative_model(rail, 300)) for rail in (24.0, 66.0)]
 for (key, _), raw in zip(models, run_models([m for _, m in models])):
     arrays[key + ".hist"], arrays[key + ".met"], arrays[key + ".windows"] = raw.hist, raw.met, raw.windows
-    if not key.startswith("bench"):  # the metrics table's values (P1, P2, ...)
-        arrays[key + ".metrics"] = np.array([float(v) for v in metrics.instance_metrics(raw).values()])
+    if not key.startswith("bench"):  # the metrics table's values (P1, P2, ...), by column
+        for col, value in metrics.instance_metrics(raw).items():
+            arrays[f"{key}.metric.{col}"] = np.array([float(value)])
 arrays["build_s_per_instance"] = np.array([build_s / (len(models) - 2)])
 np.savez(out, **arrays)
 """
@@ -92,8 +94,9 @@ def main() -> None:
         new = _probe(ROOT, args.instances, Path(tmp) / "this.npz")
     timing = "build_s_per_instance"
     keys = sorted((set(old) | set(new)) - {timing})
-    missing = [k for k in keys if k not in old or k not in new]
-    diffs = {k: _difference(new[k], old[k]) for k in keys if k not in missing}
+    added = sorted({k.split(".metric.", 1)[1] for k in keys if ".metric." in k and k not in old})
+    missing = [k for k in keys if k not in new or (k not in old and ".metric." not in k)]
+    diffs = {k: _difference(new[k], old[k]) for k in keys if k in old and k in new}
     worst = max(diffs, key=diffs.get)
     same = not missing and diffs[worst] == 0.0
     n_models = sum(k.endswith(".hist") for k in keys)
@@ -103,6 +106,8 @@ def main() -> None:
     else:
         print(f"NOT the same as {args.base}: largest relative difference {diffs[worst]:.3g} in {worst}"
               + (f"; only in one tree: {missing[:5]}" if missing else ""))  # fmt: skip
+    if added:
+        print(f"metric columns only in this tree (not compared): {', '.join(added)}")
     if args.list:
         for k in sorted(k for k, d in diffs.items() if d):
             print(f"  {k}: {diffs[k]:.3g}")

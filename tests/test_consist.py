@@ -103,6 +103,9 @@ def test_every_wheel_that_meets_the_defect_has_its_p1_p2_and_wheel_1_is_reported
     assert set(metrics.wheel_columns(8)) <= set(row)
     assert row["impact_wheel"] == 1 and row["p1_kN"] == row["p1_w1_kN"]
     assert np.isfinite(row["p1_w5_kN"]) and row["p1_w5_kN"] > 1.3 * m.P0 / 1e3
+    for k in (1, 2):  # the train's pass: the largest over the wheels that passed
+        passed = [row[f"p{k}_w{j}_kN"] for j in range(1, 9) if np.isfinite(row[f"p{k}_w{j}_kN"])]
+        assert len(passed) >= 2 and row[f"p{k}_max_kN"] == max(passed)
 
 
 def test_run_distance_and_rail_follow_from_the_train():

@@ -476,6 +476,27 @@ def test_summarise_reports_the_wheel_that_meets_the_defect_first_and_every_wheel
     assert math.isfinite(out["p1_w4_kN"]) and math.isnan(out["p2_w4_kN"])
 
 
+def test_a_vehicles_pass_is_the_largest_p1_and_p2_of_any_wheel_and_nan_only_without_one():
+    """p1_max_kN and p2_max_kN: the largest per-wheel P1 and P2 (here wheel 4's P1, the hardest
+    spike, and wheel 2's P2, the largest hump, though wheel 1 is reported), over the wheels that
+    have one (wheel 4's P2 is not recorded, wheel 3 did not pass); NaN where no wheel passed."""
+    dt = 4e-5
+    t_ref = np.array([T_REF, T_REF + 0.1, math.nan, T_REF + 0.3])
+    windows, starts = [], []
+    for j, (a1, a2) in enumerate(((80e3, A2), (120e3, 1.5 * A2), (0.0, A2), (200e3, A2))):
+        t0, x = record(dt, a1=a1, a2=a2)
+        windows.append(x)
+        starts.append(t0 + (t_ref[j] - T_REF if j != 2 else 0.0))
+    windows[3] = windows[3].copy()
+    windows[3][round((PRE + 10e-3) / dt) :] = math.nan  # wheel 4: P1 recorded, P2 not
+    out = summarise_impacts(windows, starts, dt, t_ref, OPT, P0)
+    assert out["impact_wheel"] == 1 and out["p2_max_kN"] > out["p2_kN"]
+    assert out["p1_max_kN"] == max(out[f"p1_w{j}_kN"] for j in (1, 2, 4)) == out["p1_w4_kN"]
+    assert out["p2_max_kN"] == max(out[f"p2_w{j}_kN"] for j in (1, 2)) == out["p2_w2_kN"]
+    none = summarise_impacts([None, None], [math.nan, math.nan], dt, [math.nan, math.nan], OPT, P0)
+    assert math.isnan(none["p1_max_kN"]) and math.isnan(none["p2_max_kN"])
+
+
 def test_summarise_does_not_switch_wheels_when_the_first_one_is_cut_short():
     """Wheel 1's record ends before its P2 window does: its P2 is NaN, and wheel 2 (complete,
     and harder) is still not reported in its place."""

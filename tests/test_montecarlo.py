@@ -215,7 +215,11 @@ def test_outputs_record_provenance_and_supports(tmp_path):
     runner.run(load_study(path), out, quiet=True)
     meta = metadata(next((out / "instances.parquet").glob("part-*")))
     assert meta["seed"] == "7" and len(meta["study_sha256"]) == 64 and "taichi_version" in meta["taichi_config"]
-    assert "p1_kN" in meta["units"]
+    units = json.loads(meta["units"])  # every metric column's unit, from the table of metrics
+    expected = {"p1_kN": "kN", "p1_time_ms": "ms", "p2_max_kN": "kN", "p2_w4_kN": "kN", "rail_seat_force_max_kN": "kN"}
+    assert {c: units[c] for c in expected} == expected
+    sup_units = json.loads(metadata(next((out / "supports.parquet").glob("part-*")))["units"])
+    assert sup_units["sleeper_displacement_max_mm"] == "mm" and sup_units["sleeper_accel_max_g"] == "g"
     sup = pd.read_parquet(out / "supports.parquet")
     inst = table(out)
     for i, g in sup.groupby("instance"):

@@ -25,6 +25,7 @@ import pandas as pd
 
 from .design.study import Study, load_run_study
 from .engine.batch import run_models
+from .engine.metric_table import metric_spec
 from .model.params import Histories
 from .reporting.report import make_report
 from .running import chunks, reliability_run, results, runner, tables
@@ -57,7 +58,7 @@ class Simulation:
     @property
     def metrics(self) -> dict[str, Any]:
         """The metric columns of :attr:`row` (units in the names: kN, g, mm, ms)."""
-        return {k: self.row[k] for k in tables.METRIC_COLUMNS}
+        return {k: v for k, v in self.row.items() if metric_spec(k) is not None}
 
 
 def simulate(study: Study, instance: int = 0, *, full_rate: bool = True) -> Simulation:

@@ -32,7 +32,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..engine.metrics import SUMMARY_METRICS
+from ..engine.metric_table import summary_metrics
 from ..model import fields as tf
 from ..model import irregularity as irr
 from ..model.params import (
@@ -322,10 +322,11 @@ def _report_section(table: dict, path: Path) -> dict:
 
 
 def _metric_name(name: str, path: Path, key: str) -> None:
-    """A metric the report can present (metrics.SUMMARY_METRICS), or a one-line error with a guess."""
-    if name not in SUMMARY_METRICS:
-        close = difflib.get_close_matches(name, SUMMARY_METRICS, n=1, cutoff=0.5)
-        hint = f"; did you mean {close[0]!r}?" if close else f"; metrics: {', '.join(SUMMARY_METRICS)}"
+    """A metric the report can present (metric_table.summary_metrics), or a one-line error with a guess."""
+    known = summary_metrics()
+    if name not in known:
+        close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
+        hint = f"; did you mean {close[0]!r}?" if close else f"; metrics: {', '.join(known)}"
         raise StudyError(path, key, f"unknown metric {name!r}{hint}")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -10,45 +11,37 @@ import numpy as np
 from ..model.assembly import N_VEH, Model
 from . import layout as L
 from . import runtime
+from .metric_table import MET_METRIC_SLOTS
 
-BIG = L.BIG
+
+def _unpack(cls, met: np.ndarray, C: int = 1):
+    """From one instance's row of the kernel's ``met`` (layout.met_slots of C cars)."""
+    values = {}
+    for (name, size), o in zip(L.met_slots(C), L.met_index(C), strict=False):
+        values[name] = met[o : o + size].copy() if size > 1 else float(met[o])
+    values["failed_step"] = int(values["failed_step"])
+    return cls(**values)
 
 
-@dataclass(frozen=True)
-class Peaks:
-    """The kernel's running metrics of one instance, by the names of layout.MET_SLOTS (SI)."""
+def _peaks_class() -> type:
+    """:class:`Peaks`, a field per slot of layout.met_slots: the table of metrics' slots
+    (metric_table.MET_METRIC_SLOTS) between the kernel's own."""
+    docs = {"force": "the last step's contact force of each wheel, (4 C,) for C cars [N]",
+            "failed_step": "the step at which the instance diverged, -1 if it did not"}  # fmt: skip
+    docs |= {slot.name: slot.doc for slot in MET_METRIC_SLOTS}
+    types = {name: np.ndarray if size > 1 else float for name, size in L.MET_SLOTS} | {"failed_step": int}
+    lines = "\n".join(f"* ``{name}``: {docs[name]}" for name, _ in L.MET_SLOTS)
+    cls = dataclasses.make_dataclass("Peaks", [(name, types[name]) for name, _ in L.MET_SLOTS], frozen=True,
+                                     namespace={"unpack": classmethod(_unpack)})  # fmt: skip
+    cls.__module__ = __name__
+    cls.__doc__ = (
+        "The kernel's running values of one instance, by the names of layout.met_slots (SI; a "
+        f"per-wheel slot (4 C,) for C cars; ``unpack(met, C)`` reads them from met):\n\n{lines}"
+    )
+    return cls
 
-    force: np.ndarray
-    """The last step's contact force of each wheel, (4 C,) for C cars [N]."""
-    loss_steps: np.ndarray
-    """Steps without contact, per wheel, (4 C,)."""
-    force_max: float
-    """Largest contact force of any wheel [N]."""
-    force_min: float
-    """Smallest contact force of any wheel [N]."""
-    wheelset_acc_max: float
-    """Largest |acceleration| of a wheelset [m/s²]; the next three at the monitored sleepers."""
-    rail_acc_max: float
-    sleeper_acc_max: float
-    ballast_acc_max: float
-    rail_deflection_max: float
-    """Largest rail deflection (downward) at the monitored sleepers [m]; the forces likewise [N]."""
-    pad_force_max: float
-    ballast_force_max: float
-    subgrade_force_max: float
-    carbody_acc_max: float
-    """Largest |acceleration| of a car body [m/s²]."""
-    failed_step: int
-    """The step at which the instance diverged, -1 if it did not."""
 
-    @classmethod
-    def unpack(cls, met: np.ndarray, C: int = 1) -> Peaks:
-        """From one instance's row of the kernel's ``met`` (layout.met_slots of C cars)."""
-        values = {}
-        for (name, size), o in zip(L.met_slots(C), L.met_index(C), strict=False):
-            values[name] = met[o : o + size].copy() if size > 1 else float(met[o])
-        values["failed_step"] = int(values["failed_step"])
-        return cls(**values)
+Peaks = _peaks_class()
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,6 +79,7 @@ class RawResult:
 
     @property
     def peaks(self) -> Peaks:
+        """The kernel's running values (:class:`Peaks`)."""
         return Peaks.unpack(self.met, self.n_cars)
 
     @property
@@ -255,9 +249,7 @@ def _pack(m: Model, b, ip, vp, st, Y, z0, Yp, met, hist_on) -> None:
     st[o["r"] : o["r"] + N] = m.Y @ X0[nv : nv + K]  # rail under the sleepers
     st[o["s"] : o["s"] + N] = X0[nv + K : nv + K + N]
     st[o["b"] : o["b"] + N] = X0[nv + K + N :]
-    met[b, lo.met.force_min] = BIG
-    for col in (lo.met.rail_deflection_max, lo.met.pad_force_max, lo.met.ballast_force_max, lo.met.subgrade_force_max):
-        met[b, col] = -BIG
-    met[b, lo.met.failed_step] = -1
+    for (name, size), k in zip(L.met_slots(C), L.met_index(C), strict=False):
+        met[b, k : k + size] = L.MET_START[name]
     mx = st[o["mx"] : o["fence"]].reshape(L.SLEEPER_LEN, Np)
     mx[:] = np.array(L.SLEEPER_START)[:, None]

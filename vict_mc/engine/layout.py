@@ -10,6 +10,8 @@ loops then need no scalar tail.
 
 from typing import NamedTuple
 
+from .metric_table import MET_METRIC_SLOTS, SLEEPER_ROWS
+
 PAD_N = 8  # sleepers: a 512-bit vector of doubles. The rows of Yᵀ are Np long; vecops.bc's dot
 # products take 16 a trip, then the last 8 (bit for bit a trip over 8 more zeros). Padding N to
 # 16 ran 23 % more columns for 52 sleepers: 8 is 4-7 % faster there (benchmarks/padding.py)
@@ -87,21 +89,28 @@ SP_LEN = 9
 # step done) and the read fence (primitives.py). Every part is a multiple of ALIGN bytes long
 # but the fences, so the block's length is rounded up to one: every row of every instance
 # starts on a line.
-ST_VEH = 10  # vehicle DOF a car (N_VEH); a train of C cars has 10 C
+VEH_DOF = ("Zc", "beta_c", "Zt1", "beta_t1", "Zt2", "beta_t2", "Zw1", "Zw2", "Zw3", "Zw4")
+"""A car's vehicle DOF in the kernel, in the order of the assembled model (vict_mc.model.assembly):
+the car body's bounce and pitch, the front then the rear bogie's bounce and pitch, wheelsets 1-4."""
+ST_VEH = len(VEH_DOF)  # vehicle DOF a car (assembly.N_VEH); a train of C cars has 10 C, car by car
+DOF_ZC, DOF_BC, DOF_ZT, DOF_BT, DOF_ZW = (VEH_DOF.index(n) for n in ("Zc", "beta_c", "Zt1", "beta_t1", "Zw1"))
+"""A car's DOF: the car body's bounce and pitch; bogie i's (0 front, 1 rear) bounce DOF_ZT + 2 i and
+pitch DOF_BT + 2 i; wheelset j's (0-3) bounce DOF_ZW + j."""
 
-# per-sleeper running maxima, rows of Np in st at "mx", named once here: the kernel updates them
-# at every step n >= 1 (the steps the other running metrics cover) from the rows of pad force,
-# sleeper displacement and acceleration, ballast force, and the subgrade force from the
-# ballast's state (primitives.peaks: one vectorised pass); batch.RawResult.sleeper_peaks
-# unpacks them (SI). Pad (rail-seat), ballast and subgrade forces are compression positive and
-# their maxima signed (the largest compression; negative if the support was in tension
-# throughout); the sleeper's displacement is positive downward (signed maximum); its
-# acceleration a magnitude.
-SLEEPER_PEAKS = ("rail_seat_force", "sleeper_disp", "sleeper_acc", "ballast_force", "subgrade_force")
-SX_FP, SX_ZS, SX_AS, SX_FB, SX_FS = range(len(SLEEPER_PEAKS))
+# per-sleeper running maxima, rows of Np in st at "mx", from the table of metrics
+# (metric_table.SLEEPER_ROWS): the kernel updates them at every step n >= 1 (the steps the other
+# running metrics cover) from the rows of pad force, sleeper displacement and acceleration,
+# ballast force, and the subgrade force from the ballast's state (primitives.peaks: one
+# vectorised pass, which computes the last row and keeps the acceleration's as a magnitude);
+# batch.RawResult.sleeper_peaks unpacks them (SI). Pad (rail-seat), ballast and subgrade forces
+# are compression positive and their maxima signed (the largest compression; negative if the
+# support was in tension throughout); the sleeper's displacement is positive downward (signed
+# maximum); its acceleration a magnitude.
+SLEEPER_PEAKS = tuple(row.name for row in SLEEPER_ROWS)
+SX_FP, SX_ZS, SX_AS, SX_FB, SX_FS = (SLEEPER_PEAKS.index(name) for name in (
+    "rail_seat_force", "sleeper_disp", "sleeper_acc", "ballast_force", "subgrade_force"))  # fmt: skip
 SLEEPER_LEN = len(SLEEPER_PEAKS)
-BIG = 1e300
-SLEEPER_START = (-BIG, -BIG, 0.0, -BIG, -BIG)  # signed maxima start at -BIG, the magnitude at 0
+SLEEPER_START = tuple(row.start for row in SLEEPER_ROWS)  # signed maxima start at -BIG, a magnitude's at 0
 
 
 def _st_parts(Np: int, Kp: int, C: int = 1) -> tuple[tuple[str, int], ...]:
@@ -127,35 +136,33 @@ def st_offsets_static(Np: int, Kp: int, C: int = 1) -> StOffsets:
     return StOffsets(**st_offsets(Np, Kp, C))
 
 
-# running metrics met[b, :], named once here: the kernel writes them at the MET_* indices, and
-# batch.Peaks unpacks them into fields of these names (SI units; accelerations and forces are
-# magnitudes except force_min, rail_deflection_max and the pad, ballast and subgrade forces,
-# which are signed maxima)
+# running metrics met[b, :]: the kernel's own slots (the wheels' current forces, the failed step)
+# around the metrics' slots of the table of metrics (metric_table.MET_METRIC_SLOTS); the kernel
+# writes them at kernel_layout(C).met.<name>, and batch.Peaks unpacks them into fields of these names (SI)
 
 
 def met_slots(C: int = 1) -> tuple[tuple[str, int], ...]:
-    """The slots of met for a train of C cars (4 C wheels)."""
+    """The slots of met for a train of C cars (4 C wheels): (name, size)."""
     return (
         ("force", 4 * C),  # the current contact force of each wheel (the kernel's P_j, not a metric)
-        ("loss_steps", 4 * C),  # steps without contact, per wheel
-        ("force_max", 1), ("force_min", 1),  # over all wheels and steps
-        ("wheelset_acc_max", 1), ("rail_acc_max", 1), ("sleeper_acc_max", 1), ("ballast_acc_max", 1),
-        ("rail_deflection_max", 1), ("pad_force_max", 1), ("ballast_force_max", 1), ("subgrade_force_max", 1),
-        ("carbody_acc_max", 1),
+        *((slot.name, 4 * C if slot.per_wheel else 1) for slot in MET_METRIC_SLOTS),
         ("failed_step", 1),  # the step at which the instance diverged, -1 if it did not
-    )  # fmt: skip
+    )
+
+
+MET_START = {"force": 0.0, "failed_step": -1.0} | {slot.name: slot.start for slot in MET_METRIC_SLOTS}
+"""The start value of each slot of met, by name."""
 
 
 def met_index(C: int = 1) -> tuple[int, ...]:
-    """(MET_P, MET_LOSS, MET_FMAX, ..., MET_FAILED_STEP, MET_LEN) for C cars."""
+    """The first index of each slot of met_slots(C), in order, then met's length."""
     out = _slots(met_slots(C))
     return (*(out[name] for name, _ in met_slots(C)), out["end"])
 
 
 MET_SLOTS = met_slots(1)
 MET = _slots(MET_SLOTS)
-(MET_P, MET_LOSS, MET_FMAX, MET_FMIN, MET_AW, MET_AR, MET_AS, MET_AB, MET_DR, MET_FP, MET_FB, MET_FS,
- MET_AC, MET_FAILED_STEP, MET_LEN) = met_index(1)  # fmt: skip
+MET_LEN = MET["end"]
 
 # history channels hist[b, r, :], named once here: the forces, then (if histories are enabled)
 # the vehicle's accelerations, then PROBE_SLOTS for each probe (batch.RawResult unpacks them)

@@ -40,7 +40,9 @@ with the parameters of :class:`vict_mc.model.params.MetricOptions` (study sectio
 * **The reported wheel** (``impact_wheel``) is the one that meets the defect first: wheelset 1
   at a track defect, the flat's own wheel at a wheel flat, whatever the run's length. Every
   wheel that passed the defect also has its own ``p1_w<j>_kN`` and ``p2_w<j>_kN`` (NaN for a
-  wheel that did not pass it within the run).
+  wheel that did not pass it within the run). ``p1_max_kN`` and ``p2_max_kN`` are the largest of
+  those over every wheel of the vehicle or train (NaN only if no wheel has one): the P1 and P2 of
+  a vehicle's (or train's) pass, where ``p1_kN`` and ``p2_kN`` are those of its first wheel.
 * **A wheel flat** meets the rail once per turn of its wheel; each meeting is a passage with its
   own ``t_ref``, and P1 and P2 are the largest over the run's passages (where each hit lands
   between the sleepers moves P1 by several per cent), ``impact_passages`` how many there were
@@ -90,38 +92,39 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
 
-from ..model.params import G_ACC, MetricOptions
-
-
-def wheel_columns(wheels: int = 4) -> tuple[str, ...]:
-    """Per-wheel P1 and P2 [kN] of a train of ``wheels`` wheels (4 a car): ``p1_w1_kN``,
-    ``p2_w1_kN``, ... ``p2_w<wheels>_kN``, NaN for a wheel that did not pass the defect."""
-    return tuple(f"p{k}_w{j}_kN" for j in range(1, wheels + 1) for k in (1, 2))
-
+from ..model.params import MetricOptions
+from .metric_table import (
+    INSTANCE,
+    SLEEPER,
+    UNITS,
+    WHEEL,
+    metric_columns,
+    metric_specs,
+    sleeper_columns,
+    summary_metrics,
+    wheel_columns,
+)
 
 WHEEL_COLUMNS = wheel_columns(4)
 """Per-wheel P1 and P2 [kN] of one car (``p1_w1_kN``, ``p2_w1_kN``, ... ``p2_w4_kN``), NaN for
 a wheel that did not pass the defect; a train's rows carry :func:`wheel_columns` of its wheels."""
 
-METRIC_COLUMNS = (
-    "p1_kN", "p2_kN", "p1_time_ms", "p2_time_ms", "impact_wheel", "impact_passages", *WHEEL_COLUMNS,
-    "force_max_kN", "force_min_kN", "contact_loss_ms",
-    "wheelset_accel_max_g", "rail_accel_max_g", "sleeper_accel_max_g", "ballast_accel_max_g",
-    "rail_deflection_max_mm", "pad_force_max_kN", "ballast_force_max_kN", "subgrade_force_max_kN",
-    "carbody_accel_max_g", "rail_seat_force_max_kN",
-)  # fmt: skip
-"""The metric columns of ``instances.parquet``, in order (:func:`instance_metrics`).
-``impact_wheel`` and ``impact_passages`` are labels and the wheel columns detail: :data:`SUMMARY_METRICS` are the
-ones a report summarises."""
+METRIC_COLUMNS = metric_columns(4)
+"""The metric columns of ``instances.parquet`` of one car, in order, as the table of metrics
+(:data:`vict_mc.engine.metric_table.METRICS`) has them; :func:`metric_columns` also holds the
+metrics registered at run time. ``impact_wheel`` and ``impact_passages`` are labels and the wheel
+columns detail: :data:`SUMMARY_METRICS` are the ones a report summarises."""
 
-SUMMARY_METRICS = tuple(c for c in METRIC_COLUMNS if c not in ("impact_wheel", "impact_passages", *WHEEL_COLUMNS))
-"""The metric columns a report summarises (all but the labels and the per-wheel detail)."""
+SUMMARY_METRICS = summary_metrics()
+"""The built-in metric columns a report summarises (all but the labels and the per-wheel
+detail); :func:`summary_metrics` also holds the metrics registered at run time."""
 
 EDGE_DECAY = 1e-12
 """The edge padding lasts until the slowest filter pole has decayed by this factor."""
@@ -320,8 +323,9 @@ def summarise_impacts(
     passage). Returns ``p1_kN``, ``p2_kN``, ``p1_time_ms``, ``p2_time_ms`` of the wheel with
     the earliest passage (the first on a tie), ``impact_wheel`` its number and
     ``impact_passages`` how many of its passages have a P1 (0 and NaN values if none, or no
-    wheel passed), and ``p1_w<j>_kN``, ``p2_w<j>_kN`` per wheel (:func:`wheel_columns` of
-    len(forces), at least 4).
+    wheel passed), ``p1_w<j>_kN``, ``p2_w<j>_kN`` per wheel (:func:`wheel_columns` of
+    len(forces), at least 4), and ``p1_max_kN``, ``p2_max_kN``, the largest of those over the
+    wheels (NaN only where no wheel has one).
     """
     if not (len(forces) == len(window_starts_s) == len(t_refs)):
         raise ValueError(
@@ -342,6 +346,9 @@ def summarise_impacts(
         if min(refs) < first:
             first = min(refs)
             out |= wheel if wheel["impact_passages"] else _NO_IMPACT
+    for k in (1, 2):  # the vehicle's (or train's) pass: the largest over its wheels
+        found = [v for c, v in out.items() if re.fullmatch(rf"p{k}_w\d+_kN", c) and math.isfinite(v)]
+        out[f"p{k}_max_kN"] = max(found) if found else math.nan
     return out
 
 
@@ -357,24 +364,13 @@ def _worst(found: list[Impact], wheel: int) -> dict[str, float | int]:
     a = max(with_p1, key=lambda imp: imp.p1)
     with_p2 = [imp for imp in with_p1 if math.isfinite(imp.p2)]
     b = max(with_p2, key=lambda imp: imp.p2) if with_p2 else Impact(math.nan, math.nan, math.nan, math.nan)
-    return {"p1_kN": a.p1 / 1e3, "p2_kN": b.p2 / 1e3, "p1_time_ms": a.p1_time * 1e3, "p2_time_ms": b.p2_time * 1e3,
+    kN, ms = UNITS["kN"].from_si, UNITS["ms"].from_si
+    return {"p1_kN": kN(a.p1), "p2_kN": kN(b.p2), "p1_time_ms": ms(a.p1_time), "p2_time_ms": ms(b.p2_time),
             "impact_wheel": wheel, "impact_passages": len(with_p1)}  # fmt: skip
 
 
-G_UNIT = G_ACC
-"""One g [m/s²] for the accelerations reported in g (the package's one gravity constant)."""
-
-SLEEPER_COLUMNS = ("rail_seat_force_max_kN", "sleeper_displacement_max_mm", "sleeper_accel_max_g",
-                   "ballast_force_max_kN", "subgrade_force_max_kN")  # fmt: skip
+SLEEPER_COLUMNS = sleeper_columns()
 """Every sleeper's peaks, columns of ``supports.parquet`` (:func:`sleeper_metrics`)."""
-
-_SLEEPER_UNITS = {"rail_seat_force": ("rail_seat_force_max_kN", lambda f: f / 1e3),
-                  "sleeper_disp": ("sleeper_displacement_max_mm", lambda z: z * 1e3),
-                  "sleeper_acc": ("sleeper_accel_max_g", lambda a: a / G_UNIT),
-                  "ballast_force": ("ballast_force_max_kN", lambda f: f / 1e3),
-                  "subgrade_force": ("subgrade_force_max_kN", lambda f: f / 1e3)}  # fmt: skip
-"""The kernel's name of each per-sleeper peak, its column and the SI-to-column conversion (as
-:func:`instance_metrics` converts, so the two agree to the last bit)."""
 
 
 def sleeper_metrics(raw) -> dict[str, np.ndarray]:
@@ -390,19 +386,22 @@ def sleeper_metrics(raw) -> dict[str, np.ndarray]:
     and sleeper; ``ballast_force_max_kN`` the sleeper-ballast force (zero while a voided sleeper
     hangs); ``subgrade_force_max_kN`` the ballast-subgrade force. ``sleeper_displacement_max_mm``
     is the largest downward displacement from the unloaded position, ``sleeper_accel_max_g``
-    the largest |acceleration| in g (:data:`G_UNIT`). Unlike the instance's track metrics
+    the largest |acceleration| in g (:data:`vict_mc.model.params.G_ACC`). Unlike the instance's track metrics
     (``pad_force_max_kN`` ..., over the monitored sleepers, ``metrics.monitor_half_width_m``),
     these cover every sleeper of the model; over the monitored ones their largest values are
     those metrics.
     """
     n = raw.model.N
     if raw.failed_step >= 0 or raw.sleeper_max is None:
-        return {col: np.full(n, np.nan) for col, _ in _SLEEPER_UNITS.values()}
-    return {col: unit(raw.sleeper_peaks[name]) for name, (col, unit) in _SLEEPER_UNITS.items()}
+        return {col: np.full(n, np.nan) for col in SLEEPER_COLUMNS}
+    peaks = raw.sleeper_peaks
+    return {spec.column: spec.to_column(peaks[spec.slot]) for spec in metric_specs(SLEEPER)}
 
 
 def instance_metrics(raw) -> dict[str, float | int]:
-    """The summary metrics of one instance from the engine's raw result.
+    """The metrics of one instance from the engine's raw result, by column, in the order of
+    :func:`vict_mc.engine.metric_table.metric_columns` (every entry of the table of metrics: what
+    the kernel kept, converted to the column's unit, and the post-processing).
 
     ``raw`` is a :class:`vict_mc.engine.batch.RawResult`. Forces are in kN, accelerations in
     g, deflection in mm, time without contact in ms (the longest total of any one wheel).
@@ -419,21 +418,29 @@ def instance_metrics(raw) -> dict[str, float | int]:
         t_refs[p.wheel - 1].append(p.travel_m / m.v)
     P0 = m.P0 if m.n_cars == 1 else m.P0_wheels
     impacts = summarise_impacts(list(raw.windows), starts, m.dt, t_refs, m.case.metrics, P0)
-    return impacts | {
-        "force_max_kN": pk.force_max / 1e3,
-        "force_min_kN": pk.force_min / 1e3,
-        "contact_loss_ms": float(np.max(pk.loss_steps)) * m.dt * 1e3,
-        "wheelset_accel_max_g": pk.wheelset_acc_max / G_UNIT,
-        "rail_accel_max_g": pk.rail_acc_max / G_UNIT,
-        "sleeper_accel_max_g": pk.sleeper_acc_max / G_UNIT,
-        "ballast_accel_max_g": pk.ballast_acc_max / G_UNIT,
-        "rail_deflection_max_mm": pk.rail_deflection_max * 1e3,
-        "pad_force_max_kN": pk.pad_force_max / 1e3,
-        "ballast_force_max_kN": pk.ballast_force_max / 1e3,
-        "subgrade_force_max_kN": pk.subgrade_force_max / 1e3,
-        "carbody_accel_max_g": pk.carbody_acc_max / G_UNIT,
-        "rail_seat_force_max_kN": float(np.max(raw.sleeper_peaks["rail_seat_force"])) / 1e3,
-    }
+    out: dict[str, float | int] = {}
+    for spec in metric_specs():
+        if spec.kind == WHEEL:
+            out |= {col: impacts[col] for col in spec.columns(wheels)}
+        elif spec.kind == INSTANCE:
+            out[spec.column] = (
+                impacts[spec.column]
+                if spec.where == "post-processing" and spec.compute is None
+                else spec.to_column(_si_value(spec, raw, pk))
+            )
+    return {col: out[col] for col in metric_columns(wheels)}
+
+
+def _si_value(spec, raw, pk) -> float:
+    """A metric's SI value from the raw result: its kernel slot or sleeper row (the largest over
+    the wheels or the sleepers where it keeps one a wheel or a sleeper; steps times the time
+    step where it counts steps), or its own post-processing."""
+    if spec.compute is not None:
+        return float(spec.compute(raw))
+    value = raw.sleeper_peaks[spec.slot] if spec.where == SLEEPER else getattr(pk, spec.slot)
+    if spec.over is not None:
+        value = float(np.max(value))
+    return value * raw.model.dt if spec.counts_steps else value
 
 
 # --- Warnings: results that ran but are not to be trusted as they stand ------------------------

@@ -36,7 +36,7 @@ import pandas as pd
 from scipy import stats as sps
 
 from ..design.study import Study, load_run_study
-from ..engine.metrics import METRIC_COLUMNS, SUMMARY_METRICS
+from ..engine.metric_table import LABELS, metric_spec, summary_metrics
 from ..errors import RunError
 from ..model import fields as tf
 from ..numerics import stats
@@ -109,7 +109,7 @@ def make_report(run_dir: Path, out: Path | None = None, progress: Callable[[str]
     if estimates is not None:  # Markov-chain samples, not a sample of the inputs: no statistics of them
         return _reliability_report(rep, study, estimates)
     data = trusted(df)
-    metrics = [c for c in SUMMARY_METRICS if c in data and _finite(data[c]).any()]
+    metrics = [c for c in summary_metrics() if c in data and _finite(data[c]).any()]
     counts = Counts.of(df, metrics)
     rep.add(f"Report: {study.name}", _intro(study, counts, metrics))
     _random_inputs(rep, study)
@@ -154,7 +154,7 @@ def status_class(status: pd.Series) -> pd.Series:
 def trusted(df: pd.DataFrame) -> pd.DataFrame:
     """The run's table with every metric of a warned or failed instance set to NaN (missing)."""
     out = df.copy()
-    cols = [c for c in METRIC_COLUMNS if c in out and c not in ("impact_wheel", "impact_passages")]
+    cols = [c for c in out if metric_spec(c) is not None and c not in LABELS]  # a train's wheels too
     out[cols] = out[cols].apply(pd.to_numeric, errors="coerce").astype(float)
     out.loc[status_class(df["status"]) != "ok", cols] = np.nan
     return out
@@ -303,7 +303,7 @@ def _distributions(rep: Report, data: pd.DataFrame, metrics: list[str]) -> None:
                 ax1.plot(grid, sps.gaussian_kde(x)(grid), color=style.OKABE_ITO[1], label="kernel density")
                 ax1.plot(grid, gev.pdf(grid), "--", color=style.OKABE_ITO[2], label="GEV fit")
             ax1.set_xlabel(style.label(m))
-            unit = results.UNITS.get(m)
+            unit = metric_spec(m).unit
             ax1.set_ylabel(f"density [1/{unit}]" if unit else "density")
             ax1.legend()
             xs = np.sort(x)
@@ -510,7 +510,7 @@ def _tornado(rep: Report, s: pd.DataFrame, y: str, name: str, color: str) -> Pat
         ax.barh(shown["input"].tolist(), prcc, xerr=np.vstack([prcc - lo, hi - prcc]), color=color,
                 ecolor="k", error_kw={"lw": 0.6, "capsize": 1.5})  # fmt: skip
         ax.axvline(0, color="k", lw=0.5)
-        ax.set_xlabel(f"PRCC with {style.LABELS.get(y, y)} (95 % bootstrap interval)")
+        ax.set_xlabel(f"PRCC with {style.name(y)} (95 % bootstrap interval)")
         return _save(rep, fig, name)
 
 

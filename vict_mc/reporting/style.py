@@ -21,6 +21,8 @@ if "inline" not in os.environ.get("MPLBACKEND", ""):
     matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from ..engine.metric_table import metric_spec
+
 MM = 1 / 25.4
 """One millimetre in inches."""
 SINGLE_COLUMN = 88 * MM
@@ -55,21 +57,6 @@ RC = {
 UNITS = {"kN": "kN", "g": "g", "mm": "mm", "ms": "ms", "kmh": "km/h", "m": "m", "s": "s", "kg": "kg", "rad": "rad"}
 
 LABELS = {
-    "p1_kN": "P1 force",
-    "p2_kN": "P2 force",
-    "force_max_kN": "peak wheel/rail force",
-    "force_min_kN": "minimum wheel/rail force",
-    "contact_loss_ms": "time without contact",
-    "wheelset_accel_max_g": "peak wheelset acceleration",
-    "rail_accel_max_g": "peak rail acceleration",
-    "sleeper_accel_max_g": "peak sleeper acceleration",
-    "ballast_accel_max_g": "peak ballast acceleration",
-    "rail_deflection_max_mm": "peak rail deflection",
-    "pad_force_max_kN": "peak rail pad force",
-    "ballast_force_max_kN": "peak ballast force",
-    "subgrade_force_max_kN": "peak subgrade force",
-    "carbody_accel_max_g": "peak car body acceleration",
-    "rail_seat_force_max_kN": "peak rail-seat force, any sleeper",
     "vehicle.speed_kmh": "speed",
     "vehicle.Mw": "unsprung mass per axle",
     "track.Kp": "rail pad stiffness",
@@ -79,25 +66,37 @@ LABELS = {
     "rail_disp_m": "rail deflection",
     "force_w1_kN": "wheel/rail force, wheelset 1",
 }
+"""Labels of inputs and history channels; a metric's label and unit are its entry's in the table
+of metrics (:func:`vict_mc.engine.metric_table.metric_spec`)."""
 UNIT_OF = {"vehicle.Mw": "kg", "track.Kp": "N/m"}
+
+
+def name(column: str) -> str:
+    """What a column is, without its unit: a metric's label (``p2_kN`` -> ``P2 force``), else
+    :data:`LABELS`' entry, else the column itself."""
+    spec = metric_spec(column)
+    return spec.label_of(column) if spec is not None else LABELS.get(column, column)
 
 
 def label(column: str) -> str:
     """An axis label with its unit from a column name: ``p2_kN`` -> ``P2 force [kN]``. A train's
     first car stands for the train (``vehicle.0.speed_kmh`` is ``vehicle.speed_kmh``)."""
+    spec = metric_spec(column)
+    if spec is not None:
+        return f"{spec.label_of(column)} [{spec.unit}]" if spec.unit else spec.label_of(column)
     column = re.sub(r"^vehicle\.0\.", "vehicle.", column)
-    name = LABELS.get(column, column)
+    shown = LABELS.get(column, column)
     if column.endswith((".sd_mm", ".d1_sd_mm")):  # a random profile's track quality
         return "track profile SD, D1 band [mm]" if column.endswith("d1_sd_mm") else "track profile SD [mm]"
     if column in UNIT_OF:
-        return f"{name} [{UNIT_OF[column]}]"
+        return f"{shown} [{UNIT_OF[column]}]"
     unit = column.rsplit("_", 1)[-1] if "_" in column else ""
     if unit in UNITS:
-        return f"{name} [{UNITS[unit]}]"
+        return f"{shown} [{UNITS[unit]}]"
     for suffix, u in (("_N_m", "N/m"), ("_m_s2", "m/s²"), ("_kg_m3", "kg/m³"), ("_m", "m")):
         if column.endswith(suffix):
             return f"{LABELS.get(column, column[: -len(suffix)])} [{u}]"
-    return name
+    return shown
 
 
 def log_ticks(ax) -> None:
@@ -122,8 +121,8 @@ def value_label(column: str, value: float) -> str:
     unit = label(column).rsplit(" [", 1)
     if len(unit) == 2:
         return f"{value:g} {unit[1].rstrip(']')}"
-    name = LABELS.get(column) or column.split(".", 1)[-1].replace("_", " ").replace(".", " ")
-    return f"{name} = {value:g}"
+    shown = LABELS.get(column) or column.split(".", 1)[-1].replace("_", " ").replace(".", " ")
+    return f"{shown} = {value:g}"
 
 
 @contextlib.contextmanager

@@ -128,7 +128,8 @@ def write_chunk(tables: ChunkTables, out: Path, c: int, meta: dict) -> None:
     if tables.histories is not None:
         results.write_table_atomic(tables.histories, results.part_path(out / "histories.parquet", c), meta)
     if tables.supports is not None:
-        results.write_table_atomic(tables.supports, results.part_path(out / "supports.parquet", c), meta)
+        units = {"units": results.units_json(tables.supports, "sleeper")}
+        results.write_table_atomic(tables.supports, results.part_path(out / "supports.parquet", c), meta | units)
     kill_point(f"parts:{c}")
     units = {"units": results.units_json(tables.instances)}
     results.write_table_atomic(tables.instances, results.part_path(out / "instances.parquet", c), meta | units)

@@ -17,7 +17,7 @@ code that started it, ``vict-mc report`` refuses a part made by other code than 
 (:mod:`vict_mc.running.rundir`), and a Dask worker whose fingerprint is not the client's gets no chunk
 (:mod:`vict_mc.running.distributed`).
 
-Both are computed once per process, from the files as they are at the first call (the
+The files' hash is computed once per process, from the files as they are at the first call (the
 modules were imported from the same files unless someone edits them meanwhile).
 """
 
@@ -30,6 +30,7 @@ from importlib import metadata
 from pathlib import Path
 
 from .. import __version__
+from ..engine.metric_table import registered
 
 PACKAGE = Path(__file__).resolve().parents[1]  # the vict_mc package
 FILES = ("*.py", "presets/*.toml", "engine/vecops.ll", "engine/vecops.bc")
@@ -55,15 +56,21 @@ def files_sha256(root: Path = PACKAGE) -> str:
     return h.hexdigest()
 
 
-@functools.cache
 def fingerprint() -> dict[str, str]:
     """This process's code: ``vict_mc`` (the version), ``files_sha256`` and one version per
-    library of :data:`LIBRARIES` (computed once per process)."""
+    library of :data:`LIBRARIES` (computed once per process), and ``metrics``, the metrics
+    registered at run time with their functions, where there are any
+    (:func:`vict_mc.engine.metric_table.register_metric`: code outside the package)."""
+    extra = ", ".join(f"{s.column}={s.compute.__module__}.{s.compute.__qualname__}" for s in registered())
+    return _package_fingerprint() | ({"metrics": extra} if extra else {})
+
+
+@functools.cache
+def _package_fingerprint() -> dict[str, str]:
     libraries = {name: _version(name) for name in LIBRARIES}
     return {"vict_mc": __version__, "files_sha256": files_sha256()} | libraries
 
 
-@functools.cache
 def code_sha256() -> str:
     """SHA-256 of :func:`fingerprint` (what part files and ``run.json`` record)."""
     return sha256_of(fingerprint())

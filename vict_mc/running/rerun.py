@@ -20,7 +20,6 @@ import pandas as pd
 from ..design.study import load_run_study
 from ..engine import metrics
 from ..engine.batch import run_models
-from ..engine.metrics import METRIC_COLUMNS
 from ..errors import RunError
 from ..model.assembly import assemble
 from ..model.params import Histories
@@ -49,8 +48,8 @@ def main(run_dir: Path, instance: int, histories: bool, output_every: int | None
     stored = table[table["instance"] == instance]
     same = True
     print(f"instance {instance}: metric, stored, re-run")
-    for key in METRIC_COLUMNS:
-        old = float(stored[key].iloc[0]) if len(stored) else math.nan
+    for key in fresh:  # every metric column, a train's wheels' too
+        old = float(stored[key].iloc[0]) if len(stored) and key in stored else math.nan
         new = float(fresh[key])
         ok = (math.isnan(old) and math.isnan(new)) or old == new
         same &= ok

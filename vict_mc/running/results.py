@@ -18,16 +18,13 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..engine.metric_table import metric_spec
 from ..errors import RunError
 from ..faults import kill_point
 
-UNITS = {
-    "p1_kN": "kN", "p2_kN": "kN", "force_max_kN": "kN", "force_min_kN": "kN",
-    "contact_loss_ms": "ms", "wheelset_accel_max_g": "g", "rail_accel_max_g": "g",
-    "sleeper_accel_max_g": "g", "ballast_accel_max_g": "g", "rail_deflection_max_mm": "mm",
-    "pad_force_max_kN": "kN", "ballast_force_max_kN": "kN", "subgrade_force_max_kN": "kN",
-    "carbody_accel_max_g": "g", "dt_s": "s", "t_s": "s",
-}  # fmt: skip
+OTHER_UNITS = {"dt_s": "s"}
+"""Units of the instance table's columns that are no metric (the metrics' come from the table of
+metrics, :func:`vict_mc.engine.metric_table.metric_spec`)."""
 
 
 def write_table_atomic(df: pd.DataFrame | pa.Table, path: Path, metadata: dict[str, str]) -> None:
@@ -123,5 +120,13 @@ def has_metrics(status: pd.Series) -> pd.Series:
     return status.eq("ok") | status.str.startswith("warning: ")
 
 
-def units_json(columns) -> str:
-    return json.dumps({c: UNITS[c] for c in columns if c in UNITS})
+def units_json(columns, kind: str | None = None) -> str:
+    """The ``units`` metadata of a part file: the unit of each of ``columns`` that has one, as
+    JSON; ``kind`` "sleeper" for the columns of ``supports.parquet``."""
+    units = {}
+    for c in columns:
+        spec = metric_spec(c, kind)
+        unit = spec.unit if spec is not None else OTHER_UNITS.get(c, "")
+        if unit:
+            units[c] = unit
+    return json.dumps(units)

@@ -22,9 +22,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..engine import layout as L
 from ..engine import metrics
 from ..engine.batch import RawResult
-from ..engine.metrics import METRIC_COLUMNS
+from ..engine.metric_table import metric_columns
 from ..model.assembly import Model
 from ..model.track import Supports
 
@@ -49,7 +50,7 @@ def instance_row(index: int, inputs: dict[str, Any], status: str, model: Model |
     Metrics are NaN (``impact_wheel`` and ``impact_passages`` 0) where there are none.
     """
     row: dict = {"instance": index}
-    values = dict.fromkeys(METRIC_COLUMNS, np.nan) | {"impact_wheel": 0, "impact_passages": 0}
+    values = dict.fromkeys(metric_columns(), np.nan) | {"impact_wheel": 0, "impact_passages": 0}
     if raw is None:
         row["status"] = status
     elif raw.failed_step >= 0:
@@ -101,8 +102,8 @@ def governing_columns(supports: Supports | None, peaks: dict[str, np.ndarray] | 
 
 
 def concat_columns(parts: list[dict[str, np.ndarray]]) -> pd.DataFrame:
-    """One frame of the parts' columns end to end (a frame per part and pd.concat took 0.15 ms
-    a part; the index is not written)."""
+    """One frame of the parts' columns end to end (one frame, not a frame per part concatenated;
+    the index is not written)."""
     return pd.DataFrame({name: np.concatenate([p[name] for p in parts]) for name in parts[0]})
 
 
@@ -119,9 +120,10 @@ def history_frame(index: int, raw: RawResult) -> pd.DataFrame:
     C = m.n_cars
     for j in range(4 * C):
         cols[f"force_w{j + 1}_kN"] = raw.forces[:, j] / 1e3
-    names = [f"wheelset{j + 1}_acc_m_s2" for j in range(4 * C)]
-    names += [f"bogie{j + 1}_acc_m_s2" for j in range(2 * C)]
-    names += ["carbody_acc_m_s2"] if C == 1 else [f"carbody{c + 1}_acc_m_s2" for c in range(C)]
+    names = []  # the vehicles' channels in the kernel's order (layout.hist_slots), numbered from 1
+    for channel, n in L.hist_slots(C)[1:]:
+        body = channel.removesuffix("_acc")
+        names += [f"{body}_acc_m_s2"] if n == 1 else [f"{body}{k + 1}_acc_m_s2" for k in range(n)]
     for c, name in enumerate(names):
         cols[name] = raw.vehicle_acc[:, c]
     for p, x in enumerate(m.probes_x):
