@@ -15,6 +15,7 @@ from vict_mc.design.study import StudyError, load_study
 from vict_mc.model import irregularity as irr
 from vict_mc.model import params
 from vict_mc.model.fields import TrackFields
+from vict_mc.model.kinds import KINDS
 from vict_mc.model.params import PLAUSIBLE, Bound, Contact, ParameterError, preset_names, preset_values
 from vict_mc.model.spectra import RandomProfile
 
@@ -48,7 +49,7 @@ def _build(key: str, value: float, tmp_path: Path) -> object:
     if kind == "random_profile":
         band = (value, max(30.0, 2 * value)) if name == "wavelength_m" else (1.0, 30.0)
         return RandomProfile("fra-4", wavelength_m=band, **({name: value} if name in ("scale", "sd_mm") else {}))
-    return irr.KINDS[kind](**(REQUIRED[kind] | {name: value}))
+    return KINDS[kind](**(REQUIRED[kind] | {name: value}))
 
 
 def _outside(bound: Bound) -> list[float]:
@@ -111,10 +112,9 @@ def test_every_bound_names_an_input_that_exists():
     for key in PLAUSIBLE:
         section, name = key.split(".")
         assert name == "ballast_density_kg_m3" or name in {f.name for f in dataclasses.fields(owners[section])}, key
-    kinds = irr.KINDS | {RandomProfile.kind: RandomProfile}
     for key in irr.PLAUSIBLE:
         _, kind, name = key.split(".")
-        assert name in {f.name for f in dataclasses.fields(kinds[kind])}, key
+        assert name in {f.name for f in dataclasses.fields(KINDS[kind])}, key
 
 
 @pytest.mark.parametrize("kind", ["vehicles", "tracks"])

@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from ..model import fields as tf
-from ..model import irregularity as irr
 from ..model.assembly import geometry
 from ..model.params import Case, ParameterError, Track, Vehicle, consist_offsets
 from ..numerics.sampling import Distribution, is_distribution
@@ -30,7 +29,6 @@ from .schema import (
     TRACK_FIELD_NAME,
     TRACK_TABLES,
     StudyError,
-    field_names,
     irregularity_kinds,
 )
 
@@ -52,7 +50,7 @@ def realise_profiles(case: Case, normals: dict[str, np.ndarray] | np.random.Gene
     _, run, _ = geometry(case)
     realised, sds = [], {}
     for j, item in enumerate(case.irregularities):
-        if hasattr(item, "realise_with_sd"):
+        if item.random:  # realised from its block of normals (rule 6 of irregularity.Irregularity)
             z = normals if isinstance(normals, np.random.Generator) else normals[f"irregularity.{j}"]
             item, d1 = item.realise_with_sd(z, -case.wheel_offsets[-1] - 0.5, run + 0.5)
             sds[f"irregularity.{j}.d1_sd_mm"] = d1 * 1e3
@@ -171,20 +169,13 @@ def _train(tree: dict | list, file: Path) -> tuple[tuple[Vehicle, ...], tuple[fl
 
 
 def _build_irregularity(table: dict, index: int, file: Path, R: float):
+    """Entry ``index`` of ``[[irregularity]]``, built by its kind
+    (:meth:`vict_mc.model.irregularity.Irregularity.from_study`)."""
     key = f"irregularity.{index}"
-    values = {k: v for k, v in table.items() if k != "kind"}
     cls = irregularity_kinds()[table["kind"]]
+    values = {k: v for k, v in table.items() if k != "kind"}
     try:
-        if cls is irr.Profile:
-            if "file" not in values:
-                raise ParameterError("file", "expected the path of a CSV of x [m], z [m]")
-            if not isinstance(values["file"], str):
-                raise ParameterError("file", f"expected the path of a CSV file, got {values['file']!r}")
-            csv = Path(values["file"])
-            return irr.Profile.from_csv(csv if csv.is_absolute() else file.parent / csv)
-        if "R" in field_names(cls):
-            values.setdefault("R", R)
-        return cls(**_typed(cls, values))
+        return cls.from_study(_typed(cls, values), file.parent, R)
     except ParameterError as exc:
         field = exc.key.rsplit(".", 1)[-1]
         raise StudyError(file, f"{key}.{field}", exc.message) from None

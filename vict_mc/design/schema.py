@@ -34,7 +34,7 @@ import numpy as np
 
 from ..engine.metric_table import summary_metrics
 from ..model import fields as tf
-from ..model import irregularity as irr
+from ..model import kinds
 from ..model.params import (
     Contact,
     Histories,
@@ -116,9 +116,8 @@ def field_names(cls) -> list[str]:
 
 
 def irregularity_kinds() -> dict[str, type]:
-    from ..model.spectra import RandomProfile
-
-    return irr.KINDS | {RandomProfile.kind: RandomProfile}
+    """The irregularity kinds a study file may name (the one registry, :data:`vict_mc.model.kinds.KINDS`)."""
+    return kinds.KINDS
 
 
 def plain(value):
@@ -430,14 +429,14 @@ def _resolve_section(table: dict, section: str, path: Path, label: str | None = 
 
 def _resolve_irregularity(table: dict, index: int, path: Path) -> dict:
     key = f"irregularity.{index}"
-    kinds = irregularity_kinds()
+    known = irregularity_kinds()
     if not isinstance(table, dict) or "kind" not in table:
-        raise StudyError(path, f"{key}.kind", f"expected one of {sorted(kinds)}")
+        raise StudyError(path, f"{key}.kind", f"expected one of {sorted(known)}")
     kind = table["kind"]
-    if kind not in kinds:
-        raise StudyError(path, f"{key}.kind", f"unknown kind {kind!r}; expected one of {sorted(kinds)}")
-    cls = kinds[kind]
-    valid = ["kind", "file"] if cls is irr.Profile else ["kind", *field_names(cls)]
+    if kind not in known:
+        raise StudyError(path, f"{key}.kind", f"unknown kind {kind!r}; expected one of {sorted(known)}")
+    cls = known[kind]
+    valid = ["kind", *cls.study_keys()]
     for name in table:
         if name not in valid:
             raise _unknown(path, f"{key}.{name}", name, valid)
@@ -486,7 +485,7 @@ def _valid_keys(tree: dict, prefix: list[str]) -> list[str]:
         return field_names(Vehicle) + ([GAP_KEY] if prefix[1] != "0" else [])
     if len(prefix) == 2 and prefix[0] == "irregularity":
         kind = tree["irregularity"][int(prefix[1])]["kind"]
-        return field_names(irregularity_kinds()[kind])
+        return list(irregularity_kinds()[kind].study_keys())
     return []
 
 

@@ -211,7 +211,7 @@ class Study:
             blocks = [(key, 1) for key in self.random]
             blocks += tf.track_blocks(case.track, spec, need) if spec.active else ()
             blocks += [(f"irregularity.{j}", item.n_normals) for j, item in enumerate(case.irregularities)
-                       if hasattr(item, "realise")]  # fmt: skip
+                       if item.random]  # fmt: skip
             memo[point] = ULayout(tuple(blocks))
         return memo[point]
 

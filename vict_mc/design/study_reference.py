@@ -26,7 +26,6 @@ from typing import Any
 
 from ..model import fields as tf
 from ..model.params import PLAUSIBLE, preset_names
-from ..model.spectra import SPECTRA
 from ..numerics.sampling import DESIGNS
 from . import budget, limits, schema
 
@@ -198,16 +197,7 @@ def all_keys() -> list[Key]:
             for table, sub in schema.TRACK_TABLES.items():
                 out += _dataclass_keys(f"track.{table}", sub, f"track.{table}")
     for kind, cls in sorted(schema.irregularity_kinds().items()):
-        section = f"irregularity ({kind})"
-        out.append(Key(section, "kind", "str", "required", f'`"{kind}"`: {_first_line(cls)}'))
-        if kind == "profile":
-            out.append(Key(section, "file", "str", "required", field_docs(cls).get("file", "") or PROFILE_FILE_TEXT))
-        else:
-            out += _dataclass_keys(section, cls, f"irregularity.{kind}")
-        if kind == "random_profile":
-            names = ", ".join(f"`{n}`" for n in SPECTRA)
-            out = [dataclasses.replace(k, text=f"The spectrum: one of {names}.") if k.section == section
-                   and k.name == "spectrum" else k for k in out]  # fmt: skip
+        out += _kind_keys(kind, cls)
     out += _plain("reliability", RELIABILITY_TEXT, limits.KEYS, {
         "method": "`'subset'`", "samples_per_level": "`1000`", "p0": "`0.1`", "target_cov": "`0.3`",
         "max_instances": "`20000`", "passes_per_year": "none", "sampler": "`'acs'`", "limit": "required",
@@ -221,10 +211,17 @@ def all_keys() -> list[Key]:
     return out
 
 
-PROFILE_FILE_TEXT = (
-    "A CSV of x [m] and z [m] (one header line allowed; z positive where the rail lies lower), "
-    "linear between its points, its end values held beyond them; relative to the study file."
-)
+def _kind_keys(kind: str, cls: type) -> list[Key]:
+    """The keys of an ``[[irregularity]]`` of one kind: ``kind``, then its study keys (its
+    fields', with their docstrings, or those of its ``key_text``; a key that is no field, such
+    as a file-based kind's ``file``, a required string)."""
+    section = f"irregularity ({kind})"
+    fields = {k.name: k for k in _dataclass_keys(section, cls, f"irregularity.{kind}")}
+    out = [Key(section, "kind", "str", "required", f'`"{kind}"`: {_first_line(cls)}')]
+    for name in cls.study_keys():
+        key = fields.get(name, Key(section, name, "str", "required", ""))
+        out.append(dataclasses.replace(key, text=cls.key_text.get(name, key.text)))
+    return out
 
 
 def _first_line(cls: type) -> str:

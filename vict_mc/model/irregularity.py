@@ -11,15 +11,21 @@ Discrete defects (dipped joint, step joint, wheel flat) also say where each whee
 
 Inputs outside the range such defects have in track (a dip angle in milliradians, a step in
 millimetres) are refused with the range and the likely unit slip: :data:`PLAUSIBLE`.
+
+What every kind must provide is written in :class:`Irregularity` (the protocol, with its
+rules numbered); the kinds a study file may name are registered in one place,
+:data:`vict_mc.model.kinds.KINDS`.
 """
 
 from __future__ import annotations
 
+import abc
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, NoReturn
+from typing import Any, ClassVar, NoReturn
 
 import numpy as np
 
@@ -86,6 +92,105 @@ See :class:`vict_mc.model.params.Bound`; the parameters' own bounds are
 :data:`vict_mc.model.params.PLAUSIBLE`."""
 
 
+class Irregularity(abc.ABC):
+    """What an irregularity kind is and must provide (the protocol every kind follows).
+
+    A kind is a frozen dataclass that subclasses :class:`TrackIrregularity` (z0 fixed to the
+    track), :class:`WheelIrregularity` (z0 carried round by one wheel) or, for a random kind,
+    this class itself, and is registered once in :data:`vict_mc.model.kinds.KINDS`
+    (:func:`vict_mc.model.kinds.register_kind`, which checks these rules):
+
+    1. ``kind`` (a class attribute) is its name in the study file (``kind = "dipped_joint"``),
+       one a kind.
+    2. Its study-file keys are its dataclass fields (:meth:`study_keys`), each with a docstring
+       under it (the key's text in the study-file reference; :attr:`key_text` adds or replaces
+       texts), and the first paragraph of the class docstring says what it is. It checks its
+       values in ``__post_init__``, raising ``ParameterError("irregularity.<kind>.<key>", ...)``
+       (the study layer names the entry: ``irregularity.<index>.<key>``), its plausibility
+       bounds entries of :data:`PLAUSIBLE` by that key.
+    3. A field ``R`` (a wheel radius) is set from ``[contact] R`` unless the study file gives it.
+    4. Under the wheels it is either a track irregularity (:class:`TrackIrregularity`:
+       :meth:`~TrackIrregularity.track_z0` and :meth:`~TrackIrregularity.track_breakpoints` on
+       the track coordinate, met by every wheelset in turn) or a wheel irregularity
+       (:class:`WheelIrregularity`: its ``wheel``, ``wheel_z0``, ``wheel_breakpoints`` and
+       ``passages_m`` on that wheel's travel). z0 is positive where the rail lies lower or the
+       wheel is smaller [m], vectorised over NumPy arrays, continuous, and smooth but at its
+       breakpoints (the reference integrator restarts at each).
+    5. ``discrete`` (a class attribute) says whether it is a discrete defect, at which P1 and
+       P2 are measured: then it gives ``position_m``, where wheelset 1 (or its own wheel) first
+       meets it [m], and ``reference_m``, the point of it that is time zero of the P1 and P2
+       windows (the kink of a dipped joint, the edge of a step) [m].
+    6. A random kind (``random = True``) is not itself under the wheels: each instance realises
+       it before assembly from its own block of the instance's standard normals
+       (``irregularity.<index>``, :attr:`n_normals` of them) by ``realise_with_sd(normals,
+       s_start, s_end)``, which returns a kind that is not random over [s_start, s_end] of track
+       and the realisation's standard deviation in the D1 band [m] (NaN where the realisation
+       does not hold that band), a function of the normals alone.
+    7. A file-based kind reads its points from a file named by a key: it overrides
+       :meth:`study_keys` (``("file",)``) and :meth:`from_study`, resolving a relative path
+       against the study file's folder, and says what is wrong with the file in a
+       ``ParameterError("irregularity.<kind>.file", "<path>: ...")``.
+    """
+
+    kind: ClassVar[str]
+    """Its name in the study file (rule 1)."""
+    discrete: ClassVar[bool] = False
+    """A discrete defect, at which P1 and P2 are measured (rule 5)."""
+    random: ClassVar[bool] = False
+    """A random kind, realised per instance from standard normals (rule 6)."""
+    key_text: ClassVar[dict[str, str]] = {}
+    """Study-file reference texts that replace a field's docstring or describe a key that is not
+    a field (rules 2 and 7)."""
+
+    @classmethod
+    def study_keys(cls) -> tuple[str, ...]:
+        """The keys a study file's ``[[irregularity]]`` table of this kind may hold, ``kind``
+        aside: its dataclass fields (a file-based kind's: ``("file",)``)."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_study(cls, values: dict[str, Any], folder: Path, R: float) -> Irregularity:
+        """The irregularity of a study file's table (``values``, its keys but ``kind``, lists
+        of numbers as tuples), ``folder`` the study file's, ``R`` the ``[contact]`` wheel
+        radius [m] (rule 3). Raises ParameterError for a bad value."""
+        if "R" in cls.study_keys():
+            values = {"R": R} | values
+        return cls(**values)
+
+
+class TrackIrregularity(Irregularity):
+    """An irregularity fixed to the track: every wheelset meets it in turn (rule 4)."""
+
+    @abc.abstractmethod
+    def track_z0(self, s: np.ndarray) -> np.ndarray:
+        """z0 [m] at track coordinates ``s`` [m] (ahead of wheelset 1's start), the shape of
+        ``s``: positive where the rail surface lies lower; zero, or constant, away from it."""
+
+    @abc.abstractmethod
+    def track_breakpoints(self) -> list[float]:
+        """The track coordinates [m] where z0 has a kink or a jump in slope, in increasing
+        order: the integrators step exactly there (:mod:`vict_mc.model.reference`)."""
+
+
+class WheelIrregularity(Irregularity):
+    """An irregularity of one wheel (``wheel``, 1..4), met as that wheel turns (rule 4)."""
+
+    wheel: int
+
+    @abc.abstractmethod
+    def wheel_z0(self, travel: np.ndarray) -> np.ndarray:
+        """z0 [m] under its wheel after ``travel`` [m] of that wheel, the shape of ``travel``."""
+
+    @abc.abstractmethod
+    def wheel_breakpoints(self, travel_end: float) -> list[float]:
+        """The wheel's travels [m] up to ``travel_end`` where z0 has a kink, in increasing order."""
+
+    @abc.abstractmethod
+    def passages_m(self, travel_end: float) -> list[float]:
+        """The wheel's travel at each meeting of the defect's reference point with the rail,
+        up to ``travel_end`` [m]."""
+
+
 def _finite(value: float, key: str) -> None:
     require(
         isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value),
@@ -102,7 +207,7 @@ def _plausible(obj: object, prefix: str, names: tuple[str, ...]) -> None:
 
 
 @dataclass(frozen=True)
-class DippedJoint:
+class DippedJoint(TrackIrregularity):
     """A dipped rail joint: a V of total angle 2α, half-length a, its kink at ``position_m``.
 
     z0 = α (a - |s - s_j|) for |s - s_j| <= a ("sharp"). The "rounded" shape eases the slope
@@ -140,6 +245,7 @@ class DippedJoint:
         )
 
     def track_z0(self, s: np.ndarray) -> np.ndarray:
+        """The dip's depth [m] at ``s`` [m]: α (a - |s - s_j|) inside the V, eased if rounded."""
         alpha, a = self.angle_rad / 2, self.half_length_m
         u = np.abs(np.asarray(s, dtype=float) - self.position_m)
         if self.shape == "sharp":
@@ -159,6 +265,7 @@ class DippedJoint:
         return self.position_m
 
     def track_breakpoints(self) -> list[float]:
+        """The V's ends and kink; rounded, the ends of each easing and the kink [m]."""
         p, a = self.position_m, self.half_length_m
         if self.shape == "sharp":
             return [p - a, p, p + a]
@@ -167,7 +274,7 @@ class DippedJoint:
 
 
 @dataclass(frozen=True)
-class StepJoint:
+class StepJoint(TrackIrregularity):
     """A step ("jagged") joint of height h at ``position_m``.
 
     ``height_m`` > 0: the rail ahead is higher (a step up, the impact case); < 0: a step down.
@@ -194,6 +301,7 @@ class StepJoint:
         require(abs(self.height_m) < self.R, f"{p}.height_m", "expected |h| < R")
 
     def track_z0(self, s: np.ndarray) -> np.ndarray:
+        """Minus the rise [m] of the wheel centre's path over the step at ``s`` [m]."""
         h, R = abs(self.height_m), self.R
         d = np.asarray(s, dtype=float) - self.position_m
         # corner circle: wheel centre height above the lower level when pivoting on the corner
@@ -213,6 +321,8 @@ class StepJoint:
         return self.track_breakpoints()[0]
 
     def track_breakpoints(self) -> list[float]:
+        """Where the wheel meets the corner and the edge (a step up), or the edge and where it
+        leaves the corner (a step down) [m]."""
         h, R = abs(self.height_m), self.R
         reach = math.sqrt(2 * R * h - h * h)
         p = self.position_m
@@ -220,7 +330,7 @@ class StepJoint:
 
 
 @dataclass(frozen=True)
-class Corrugation:
+class Corrugation(TrackIrregularity):
     """Rail corrugation z0 = (depth/2)(1 - cos 2π (s - start)/L) over [start, start + length]."""
 
     wavelength_m: float
@@ -249,17 +359,19 @@ class Corrugation:
         return self.start_m + math.floor(self.length_m / self.wavelength_m) * self.wavelength_m
 
     def track_z0(self, s: np.ndarray) -> np.ndarray:
+        """The corrugation's depth [m] at ``s`` [m], zero outside the corrugated length."""
         s = np.asarray(s, dtype=float)
         inside = (s >= self.start_m) & (s <= self._end)
         wave = 0.5 * self.depth_m * (1 - np.cos(2 * math.pi * (s - self.start_m) / self.wavelength_m))
         return np.where(inside, wave, 0.0)
 
     def track_breakpoints(self) -> list[float]:
+        """The corrugated length's start and end [m] (the slope is zero there, not the curvature)."""
         return [self.start_m, self._end]
 
 
 @dataclass(frozen=True)
-class Profile:
+class Profile(TrackIrregularity):
     """A user-given rail profile z0(s), linear between points; before the first point and after
     the last it holds their values (so z0 never jumps)."""
 
@@ -279,7 +391,27 @@ class Profile:
         require(s.ndim == 1 and s.size >= 2 and s.shape == z.shape, key, f"{where}expected >= 2 (x, z) rows")
         require(bool(np.all(np.isfinite(s)) and np.all(np.isfinite(z))), key, f"{where}non-finite value")
         require(bool(np.all(np.diff(s) > 0)), key, f"{where}x must be strictly increasing")
-        self.__dict__["_points"] = (s, z)  # as arrays, for track_z0 (converting took 5 % of a build)
+        self.__dict__["_points"] = (s, z)  # as arrays, for track_z0 (not converted at every call)
+
+    key_text: ClassVar[dict[str, str]] = {
+        "file": "A CSV of x [m] and z [m] (one header line allowed; z positive where the rail lies lower), "
+        "linear between its points, its end values held beyond them; relative to the study file."
+    }
+
+    @classmethod
+    def study_keys(cls) -> tuple[str, ...]:
+        """A profile is read from a file (rule 7): ``file``, the path of a CSV."""
+        return ("file",)
+
+    @classmethod
+    def from_study(cls, values: dict[str, Any], folder: Path, R: float) -> Profile:
+        """The profile of the CSV file ``values["file"]``, a relative path read from ``folder``."""
+        if "file" not in values:
+            raise ParameterError("file", "expected the path of a CSV of x [m], z [m]")
+        if not isinstance(values["file"], str):
+            raise ParameterError("file", f"expected the path of a CSV file, got {values['file']!r}")
+        csv = Path(values["file"])
+        return cls.from_csv(csv if csv.is_absolute() else folder / csv)
 
     @classmethod
     def from_csv(cls, path: str | Path) -> Profile:
@@ -304,10 +436,12 @@ class Profile:
         return cls(tuple(r[1] for r in rows), tuple(r[2] for r in rows), source=str(path))
 
     def track_z0(self, s: np.ndarray) -> np.ndarray:
+        """The polyline at ``s`` [m], its end values held beyond its ends."""
         return np.interp(np.asarray(s, float), *self._points)
 
     def track_breakpoints(self) -> list[float]:
-        return list(self.s_m)  # a polyline has a kink at every point
+        """Every point of the polyline (each is a kink) [m]."""
+        return list(self.s_m)
 
 
 MAX_PROFILE_BYTES = 64 * 2**20
@@ -377,7 +511,7 @@ def _two_numbers(line: str) -> tuple[float, float] | None:
 
 
 @dataclass(frozen=True)
-class WheelFlat:
+class WheelFlat(WheelIrregularity):
     """A flat on one wheel, met every 2πR of that wheel's travel.
 
     "chordal" (a fresh flat): the wheel pivots on the flat's edges, so the centre drops by
@@ -431,6 +565,7 @@ class WheelFlat:
         return self.R * (1 - math.cos(math.asin(self.length_m / (2 * self.R))))
 
     def wheel_z0(self, travel: np.ndarray) -> np.ndarray:
+        """The drop of the wheel's centre [m] after ``travel`` [m] of its wheel, at every turn."""
         circ = 2 * math.pi * self.R
         t = np.asarray(travel, float) - self.position_m
         u = t - circ * np.round(t / circ)  # travel from the nearest passage of the flat's centre
@@ -442,6 +577,7 @@ class WheelFlat:
         return self.R * (1 - np.cos(ang))
 
     def wheel_breakpoints(self, travel_end: float) -> list[float]:
+        """Each meeting's edges and centre, up to ``travel_end`` [m] of the wheel's travel."""
         circ, half = 2 * math.pi * self.R, self.length_m / 2
         reach = self.R * math.asin(half / self.R) if self.shape == "chordal" else half
         out, c = [], self.position_m
@@ -451,12 +587,12 @@ class WheelFlat:
         return out
 
 
-TRACK_KINDS = (DippedJoint, StepJoint, Corrugation, Profile)
-KINDS = {cls.kind: cls for cls in (*TRACK_KINDS, WheelFlat)}
-
-
-def is_track(irr) -> bool:
-    return hasattr(irr, "track_z0")
+def is_track(irr: Irregularity) -> bool:
+    """Whether ``irr`` is fixed to the track (rule 4 of :class:`Irregularity`); a random kind
+    not yet realised is neither on the track nor on a wheel, and refused."""
+    if irr.random:
+        raise TypeError(f"a {irr.kind} is realised per instance before it is under a wheel (realise_with_sd)")
+    return isinstance(irr, TrackIrregularity)
 
 
 def z0_of_wheel(irregularities, travel: np.ndarray, wheel: int, offset: float) -> np.ndarray:

@@ -42,7 +42,7 @@ from typing import ClassVar, Protocol
 import numpy as np
 from scipy import integrate, special
 
-from .irregularity import PLAUSIBLE, Profile
+from .irregularity import PLAUSIBLE, Irregularity, Profile
 from .params import ParameterError, require
 
 _KEY = "irregularity.random_profile"
@@ -268,7 +268,8 @@ def _sum_cosines(s: np.ndarray, omega: np.ndarray, amp: np.ndarray, phi: np.ndar
 
     The waves go in chunks that keep each product at <= 2^18 multiply-adds: below that OpenBLAS
     runs a GEMM on one thread, which matters when many Monte-Carlo workers share the cores
-    (threaded small GEMMs under contention ran 10-20x slower here). Larger grids still thread.
+    (threaded small GEMMs under contention are many times slower: reports/performance_log.md).
+    Larger grids still thread.
     """
     n, n_w = s.size, omega.size
     h = (s[-1] - s[0]) / (n - 1) if n > 1 else 0.0
@@ -354,7 +355,7 @@ def band_sd(s: np.ndarray, omega: np.ndarray, amp: np.ndarray, phi: np.ndarray, 
 
 
 @dataclass(frozen=True)
-class RandomProfile:
+class RandomProfile(Irregularity):
     """A random vertical track irregularity from a named PSD, realised once per instance.
 
     Track coordinate s as in :mod:`vict_mc.model.irregularity` (distance ahead of wheelset 1's start);
@@ -384,6 +385,8 @@ class RandomProfile:
 
     kind: ClassVar[str] = "random_profile"
     discrete: ClassVar[bool] = False
+    random: ClassVar[bool] = True  # realised per instance (rule 6 of Irregularity)
+    key_text: ClassVar[dict[str, str]] = {"spectrum": f"The spectrum: one of {', '.join(f'`{n}`' for n in SPECTRA)}."}
 
     def __post_init__(self) -> None:
         _spectrum(self.spectrum)
