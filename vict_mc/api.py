@@ -26,6 +26,7 @@ import pandas as pd
 from .design.study import Study, load_run_study
 from .engine.batch import run_models
 from .engine.metric_table import metric_spec
+from .errors import RunError
 from .model.params import Histories
 from .reporting.report import make_report
 from .running import chunks, reliability_run, results, runner, tables
@@ -112,8 +113,9 @@ def run(study: Study, out: str | Path | None = None, **options: Any) -> pd.DataF
     out : str or pathlib.Path, optional
         The run folder; default ``runs/<study name>``.
     **options
-        The CLI's options of ``vict-mc run``: ``chunk_size``, ``threads``, ``quiet`` (default
-        True here), ``restart``, ``dask``, ``build_workers``.
+        The CLI's options of ``vict-mc run``: ``chunk_size`` (not for a reliability study,
+        whose batches are one launch each), ``threads``, ``quiet`` (default True here),
+        ``restart``, ``dask``, ``build_workers``.
 
     Returns
     -------
@@ -124,10 +126,62 @@ def run(study: Study, out: str | Path | None = None, **options: Any) -> pd.DataF
     out = Path(out) if out is not None else Path("runs") / study.name
     options.setdefault("quiet", True)
     if study.reliability is not None:
-        options.pop("chunk_size", None)
+        if options.pop("chunk_size", None):
+            raise RunError(
+                "chunk_size (--chunk-size) does not apply to a [reliability] study (each batch is one launch)"
+            )
         reliability_run.run(study, out, **options)
         return results.read_dataset(out / "instances.parquet")
     return runner.run(study, out, **options)
+
+
+def describe(study: Study, chunk_size: int | None = None) -> list[str]:
+    """What a study would run, as ``vict-mc validate`` prints it: its instances and design, its
+    random inputs, its chunks and their memory, its first instance's size, and the estimated
+    time (or, for a reliability study, its analysis: :func:`describe_reliability`).
+
+    It builds every grid point once (:func:`vict_mc.running.chunks.check`) and times a short
+    batch of the first instance here (:func:`vict_mc.running.runner.estimate`).
+
+    Parameters
+    ----------
+    study : Study
+        A validated study.
+    chunk_size : int, optional
+        Instances per kernel launch; default the study's ``chunk_size``, else the runner's.
+
+    Returns
+    -------
+    list of str
+        One line of the description each.
+    """
+    first = chunks.check(study)
+    est = runner.estimate(study, first)
+    chunk = chunk_size or study.chunk_size or runner.DEFAULT_CHUNK
+    n = study.n_instances
+    lines = [
+        f"instances {n} ({len(study.points())} grid points x {study.per_point}), design {study.design}",
+        f"random inputs: {', '.join(study.random) or 'none'}",
+        f"chunks {-(-n // chunk)} of <= {chunk}, ~{est['memory_per_instance_MB'] * chunk:.0f} MB each",
+        f"first instance: {first.ndof} DOF ({first.N} sleepers, {first.K} modes), dt {first.dt:.3e} s, "
+        f"{first.n_steps} steps",
+    ]
+    if study.reliability is not None:
+        return [*lines, describe_reliability(study)]
+    workers = est["build_workers"]
+    return [*lines, f"about {est['instance_steps']:,} instance-steps, estimated {est['estimated_s']:.0f} s on this "
+            f"machine (kernel {est['kernel_s']:.0f} s; building {est['build_s']:.0f} s of core time in {workers} "
+            f"process{'es' if workers > 1 else ''} beside it)"]  # fmt: skip
+
+
+def describe_reliability(study: Study) -> str:
+    """One line on a study's reliability analysis: its method and settings, its limit states,
+    the dimension of its u-space and its budget."""
+    r = study.reliability
+    how = f"N = {r.samples_per_level} a level, p0 = {r.p0}" if r.method == "subset" else f"target CoV {r.target_cov}"
+    limits = ", ".join(f"{lim.metric} > {lim.threshold}" for lim in r.limits)
+    return (f"reliability: {r.method} ({how}), failure when {limits}; u of {study.layout(0).d} coordinates; "
+            f"at most {r.max_instances:,} instances a grid point")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -189,8 +243,6 @@ def open_run(path: str | Path) -> Run:
     """
     path = Path(path)
     if not (path / "run.json").exists():
-        from .errors import RunError
-
         raise RunError(f"{path}: not a finished run folder (no run.json); run the study into it first")
     return Run(path)
 

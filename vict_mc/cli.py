@@ -123,21 +123,29 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
+    from . import api
     from .design.study import load_study
-    from .running import runner
 
     study = load_study(args.study, args.overrides)
     out = args.out or Path("runs") / study.name
     t0 = time.perf_counter()
+    df = api.run(study, out, chunk_size=args.chunk_size, threads=args.threads, quiet=args.quiet,
+                 restart=args.restart, dask=_dask_options(args), build_workers=args.build_workers)  # fmt: skip
+    took = time.perf_counter() - t0
     if study.reliability is not None:
-        return _run_reliability(args, study, out, t0)
-    df = runner.run(study, out, chunk_size=args.chunk_size, threads=args.threads, quiet=args.quiet,
-                    restart=args.restart, dask=_dask_options(args), build_workers=args.build_workers)  # fmt: skip
+        from .running.reliability_run import RESULT
+
+        estimates = api.open_run(out).reliability
+        n = sum(e["evaluations"] for e in estimates)
+        print(
+            f"{study.name}: {len(estimates)} reliability analysis(es), {n} instances in {took:.1f} s -> {out}/{RESULT}"
+        )
+        return 0
     ok = int((df["status"] == "ok").sum())
     warned = int(df["status"].str.startswith("warning: ").sum())
     failed = len(df) - ok - warned
     notes = ", ".join([f"{ok} ok"] + [f"{warned} with warnings"] * bool(warned) + [f"{failed} failed"] * bool(failed))
-    print(f"{study.name}: {len(df)} instances ({notes}) in {time.perf_counter() - t0:.1f} s -> {out}")
+    print(f"{study.name}: {len(df)} instances ({notes}) in {took:.1f} s -> {out}")
     return 0
 
 
@@ -150,47 +158,15 @@ def _dask_options(args):
     return Options(args.dask, dashboard=not args.no_dashboard, verbose=args.verbose)
 
 
-def _run_reliability(args, study, out: Path, t0: float) -> int:
-    from .errors import RunError
-    from .running import reliability_run
-
-    if args.chunk_size:
-        raise RunError("--chunk-size does not apply to a [reliability] study (each batch is one launch)")
-    estimates = reliability_run.run(study, out, threads=args.threads, quiet=args.quiet, restart=args.restart,
-                                    dask=_dask_options(args), build_workers=args.build_workers)  # fmt: skip
-    n = sum(e["evaluations"] for e in estimates)
-    print(f"{study.name}: {len(estimates)} reliability analysis(es), {n} instances in "
-          f"{time.perf_counter() - t0:.1f} s -> {out}/{reliability_run.RESULT}")  # fmt: skip
-    return 0
-
-
 def _validate(args) -> int:
+    from . import api
     from .design.study import load_study
-    from .running import chunks, runner
 
     study = load_study(args.study, args.overrides)
-    first = chunks.check(study)
-    est = runner.estimate(study, first)
-    chunk = args.chunk_size or study.chunk_size or runner.DEFAULT_CHUNK
-    n = study.n_instances
+    lines = api.describe(study, args.chunk_size)
     print(f"study {study.name!r} ({args.study}): valid")
-    print(f"  instances {n} ({len(study.points())} grid points x {study.per_point}), design {study.design}")
-    print(f"  random inputs: {', '.join(study.random) or 'none'}")
-    print(f"  chunks {-(-n // chunk)} of <= {chunk}, ~{est['memory_per_instance_MB'] * chunk:.0f} MB each")
-    print(f"  first instance: {first.ndof} DOF ({first.N} sleepers, {first.K} modes), dt {first.dt:.3e} s, "
-          f"{first.n_steps} steps")  # fmt: skip
-    if study.reliability is not None:
-        r = study.reliability
-        how = f"N = {r.samples_per_level} a level, p0 = {r.p0}"
-        how = how if r.method == "subset" else f"target CoV {r.target_cov}"
-        limits = ", ".join(f"{lim.metric} > {lim.threshold}" for lim in r.limits)
-        print(f"  reliability: {r.method} ({how}), failure when {limits}; u of {study.layout(0).d} coordinates; "
-              f"at most {r.max_instances:,} instances a grid point")  # fmt: skip
-        return 0
-    workers = est["build_workers"]
-    print(f"  about {est['instance_steps']:,} instance-steps, estimated {est['estimated_s']:.0f} s on this machine "
-          f"(kernel {est['kernel_s']:.0f} s; building {est['build_s']:.0f} s of core time in {workers} "
-          f"process{'es' if workers > 1 else ''} beside it)")  # fmt: skip
+    for line in lines:
+        print(f"  {line}")
     return 0
 
 

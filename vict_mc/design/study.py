@@ -351,8 +351,7 @@ def parse_study(raw: dict[str, Any], path: Path, text: str = "") -> Study:
     validated (:func:`vict_mc.design.schema.validate`), refused if too large for this machine
     (:mod:`vict_mc.design.budget`), and every grid point's case built once to check its values."""
     v = validate(raw, path)
-    study = Study(path, v.name, v.seed, v.base, v.sweep, text, v.replicates, v.design, v.chunk_size, v.random,
-                  v.report, v.max_hours, v.reliability, v.reliability_table)  # fmt: skip
+    study = Study(path=path, text=text, **v._asdict())  # the validated record's fields are the Study's
     problem = study.budget_problem()  # before the sweep is expanded: a study too large stops here
     if problem:
         raise StudyError(path, problem.key, problem.message)
