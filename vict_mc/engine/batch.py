@@ -183,7 +183,9 @@ def _run_launch(models: list[Model], kernel: str, voided: bool) -> list[RawResul
     assert st.flags.c_contiguous and Y.flags.c_contiguous
     assert st.ctypes.data % L.ALIGN == 0 and Y.ctypes.data % L.ALIGN == 0
     ((Np, Kp),) = set(sizes)
-    run_batch(kernel)(ip, vp, st, Y, z0, Yp, hist, win, met, st.ctypes.data, Y.ctypes.data, Np, Kp, voided, n)
+    run_batch(kernel)(
+        ip, vp, st, Y, z0, Yp, hist, win, met, st.ctypes.data, Y.ctypes.data, L.static_layout(Np, Kp, n, voided)
+    )
     done = st[ip[:, lo.ip_fence]]
     steps = np.array([m.n_steps for m in models])
     failed = met[:, lo.met.failed_step]

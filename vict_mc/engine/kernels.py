@@ -32,16 +32,18 @@ agree to rounding (within 1e-12 relative on every metric, tests/test_kernels.py)
 bit: the vector products fuse their multiply-adds and sum in a different order. The scalar loops left
 (supports, contact, recording) are arranged for few stores and read-backs.
 
-A train of C cars (``Case.trailing``) has 10 C vehicle DOF and 4 C wheels: C is a template
-argument too (one compiled kernel per C, ``layout.kernel_layout(C)`` its indices at compile
-time), the cars' equations and their wheels' sines, contact and modal forces unrolled car by
-car, so one car compiles to the single car's kernel (bit for bit its results).
+One template argument, the launch's :class:`~vict_mc.engine.layout.StaticLayout`, carries what
+is fixed at compile time: the padded sizes Np and Kp, the number of cars C, whether any
+instance has a voided sleeper, the indices of ip, vp, met and hist, and the offsets of the
+parts of an instance's block of st. Every function takes it and the instance's base offset
+``ov`` into st and adds the offsets it needs: constants, which fold into every index and into
+the primitives' trip counts once Taichi inlines them. One kernel is compiled per layout.
 
-The padded sizes Np and Kp are template arguments, one compiled kernel per size: as constants
-they fold into every offset and into the primitives' trip counts once Taichi inlines them
-(reports/performance_log.md has what each such choice saved). So is whether the launch has voided
-sleepers: without, the support loop's contact test is compiled out. All arithmetic, and the
-mode-shape table, are float64 (a float32 table ran slower: reports/performance.md).
+A train of C cars (``Case.trailing``) has 10 C vehicle DOF (each car's in the order of
+``layout.VEH_DOF``) and 4 C wheels; the cars' equations and their wheels' sines, contact and
+modal forces are unrolled car by car, so one car compiles to the single car's kernel (bit for
+bit its results). Without voided sleepers the support loop's contact test is compiled out. All
+arithmetic, and the mode-shape table, are float64 (reports/performance.md).
 """
 
 import logging
@@ -148,35 +150,26 @@ def make_run_batch(ops: primitives.Primitives):
         met: nd2,  # (B, met_index(C)[-1]) running metrics
         st_addr: ti.u64,  # addresses of st and Y, for the vector primitives (batch.py)
         y_addr: ti.u64,
-        Np_: ti.template(),  # padded N and K of every instance of the launch: compile-time constants
-        Kp_: ti.template(),
-        voided: ti.template(),  # whether any instance of the launch has a voided sleeper (gap > 0)
-        C_: ti.template(),  # cars of every instance of the launch (layout.kernel_layout)
+        lay: ti.template(),  # the launch's layout.StaticLayout: sizes, cars, voided sleepers, indices, offsets
     ):
         # one instance per task: a thread takes the next instance when it is free, so instances of
         # different sizes, or a core shared with other work (the runner's build process), do not
         # leave a thread idle at the end of the launch
         ti.loop_config(block_dim=1)
         for b in range(ip.shape[0]):
-            _instance(ops, ip, vp, st, Y, z0, Yp, hist, win, met, st_addr, y_addr, b, Np_, Kp_, voided, C_)
+            _instance(ops, lay, ip, vp, st, Y, z0, Yp, hist, win, met, st_addr, y_addr, b)
 
     return run_batch
 
 
 @ti.func
-def _instance(ops: T, ip: T, vp: T, st: T, Y: T, z0: T, Yp: T, hist: T, win: T, met: T, sa, ya, b,
-              Np: ti.template(), Kp: ti.template(), voided: ti.template(), C: ti.template()):  # fmt: skip
-    """All time steps of instance b (a train of C cars)."""
-    lo = ti.static(L.kernel_layout(C))  # the C-dependent indices of ip, vp, met, hist
+def _instance(ops: T, lay: T, ip: T, vp: T, st: T, Y: T, z0: T, Yp: T, hist: T, win: T, met: T, sa, ya, b):
+    """All time steps of instance b (a train of lay.C cars; lay the launch's layout.StaticLayout)."""
+    lo, o, Np, Kp, C = ti.static(lay.lo, lay.o, lay.Np, lay.Kp, lay.C)
     NVC = ti.static(NV * C)
     N, K, nT = ip[b, L.IP_N], ip[b, L.IP_K], ip[b, L.IP_T]
     dt, psi, phi = vp[b, lo.vp.dt], vp[b, lo.vp.psi], vp[b, lo.vp.phi]
-    # offsets of the parts of this instance's block of st: layout.st_offsets, at compile time
-    o = ti.static(L.st_offsets_static(Np, Kp, C))
-    ov = ip[b, lo.ip_st]
-    oq, orl, osl, obl = ov + o.q, ov + o.r, ov + o.s, ov + o.b
-    ofp, ofb, oom, osp, oyw, og = ov + o.fp, ov + o.fb, ov + o.om2, ov + o.sp, ov + o.yw, ov + o.g
-    omx = ov + o.mx
+    ov = ip[b, lo.ip_st]  # the instance's block of st starts here; its parts at ov + o.<part>
     fr, fw = ip[b, lo.ip_fence_read], ip[b, lo.ip_fence]  # indices Taichi cannot analyse (primitives.py)
     f = (fr, fw)
     oy = ip[b, lo.ip_y]
@@ -195,31 +188,35 @@ def _instance(ops: T, ip: T, vp: T, st: T, Y: T, z0: T, Yp: T, hist: T, win: T, 
             if n > 0:
                 for d in range(NVC):
                     primitives.advance_one(st, ov + d, NVC, ca, dt, cx1, cx2, cv1, cv2)
-                for o, m in ti.static(((oq, Kp), (orl, Np), (osl, Np), (obl, Np))):
-                    ops.advance_rows(st, sa, f, o, m, ca, h, cx1, cx2, cv1, cv2)
-            _contact(ops, lo, vp, z0, st, win, ip, met, b, n, ov, oq, Kp, oyw, sa, f)
+                for part, m in ti.static(((o.q, Kp), (o.r, Np), (o.s, Np), (o.b, Np))):
+                    ops.advance_rows(st, sa, f, ov + part, m, ca, h, cx1, cx2, cv1, cv2)
+            _contact(ops, lay, vp, z0, st, win, ip, met, b, n, ov, sa, f)
             zl, vl = 0.0, 0.0  # ballast of sleeper i - 1; a missing neighbour is fixed
+            obl = ov + o.b
             for i in range(N):
                 zn, vn = 0.0, 0.0
                 if i + 1 < N:
                     zn, vn = st[obl + i + 1], st[obl + Np + i + 1]
-                zl, vl = _support(vp, st, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb, osp, voided, lo.vp.Kw)
+                zl, vl = _support(lay, vp, st, b, i, ov, ca, zl, vl, zn, vn)
             if n > 0:  # every sleeper's running maxima, over the steps the other running metrics cover
+                osp, osl = ov + o.sp, ov + o.s
                 sub = ti.Vector([osp + L.SP_KF * Np, obl, osp + L.SP_CF * Np, obl + Np])  # Kf Zb + Cf Vb
-                ops.peaks(st, sa, f, omx, ti.Vector([ofp, osl, osl + ca * Np, ofb]), sub, Np)  # layout.SLEEPER_PEAKS
-            _modal_pass(ops, lo, Y, st, met, b, K, Np, Kp, ca, oq, ofp, oom, oy, orl, oyw, og, sa, ya, f)
+                src = ti.Vector([ov + o.fp, osl, osl + ca * Np, ov + o.fb])  # rows of layout.SLEEPER_PEAKS
+                ops.peaks(st, sa, f, ov + o.mx, src, sub, Np)
+            _modal_pass(ops, lay, Y, st, met, b, K, ca, ov, oy, sa, ya, f)
             st[fw] = n  # the last step done (batch.py checks it)
             for c in ti.static(range(C)):
                 _vehicle(lo, vp, st, met, b, ca, ov, c)
-            _record(lo, ip, Yp, st, hist, met, b, n, K, Np, Kp, ca, ov, oq, orl, osl, obl, ofp, ofb, osp)
+            _record(lay, ip, Yp, st, hist, met, b, n, K, ca, ov)
             sane = 1
             for c in ti.static(range(C)):  # each car's first and last wheelset
-                if not (ti.abs(st[ov + NV * c + 6]) < 1.0 and ti.abs(st[ov + NV * c + 9]) < 1.0):
+                w = ov + NV * c + L.DOF_ZW
+                if not (ti.abs(st[w]) < 1.0 and ti.abs(st[w + 3]) < 1.0):
                     sane = 0
             if sane == 0:
                 alive = 0  # diverged (or NaN): stop this instance, flag the step
                 met[b, lo.met.failed_step] = n
-    _monitored_peaks(lo, ip, st, met, b, Np, omx)
+    _monitored_peaks(lay, ip, st, met, b, ov)
 
 
 @ti.func
@@ -232,18 +229,19 @@ def _wheel_sines(lo: T, vp: T, b, n, c):
 
 
 @ti.func
-def _contact(ops: T, lo: T, vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov, oq, Kp, oyw, sa, f):
-    """Hertz contact at the 4 C wheels: P_j into met[MET_P + j].
+def _contact(ops: T, lay: T, vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov, sa, f):
+    """Hertz contact at the 4 C wheels: P_j into met's ``force`` slots.
 
-    The modes' shapes at the wheels, rows Yw_j of st at oyw (used again by _modal_pass), by the
-    sine recurrence car by car (sines4: the four chains overlap); the rail's displacement
+    The modes' shapes at the wheels, rows Yw_j of st at ``o.yw`` (used again by _modal_pass),
+    by the sine recurrence car by car (sines4: the four chains overlap); the rail's displacement
     there, Yw_j · q.
     """
+    lo, o, Kp = ti.static(lay.lo, lay.o, lay.Kp)
     for c in ti.static(range(lo.C)):
         s, co, c8 = _wheel_sines(lo, vp, b, n, c)
-        ow = oyw + 4 * c * Kp
+        ow = ov + o.yw + 4 * c * Kp
         ops.sines4(st, sa, f, ow, Kp, s, co, c8)
-        zrw = ops.dot4_st(st, sa, f, ow, oq, Kp)  # the rail under the car's wheels 1-4
+        zrw = ops.dot4_st(st, sa, f, ow, ov + o.q, Kp)  # the rail under the car's wheels 1-4
         for j in ti.static(range(4)):
             _hertz(lo, vp, z0, st, win, ip, met, b, n, 4 * c + j, zrw[j], ov + NV * c - 4 * c)
 
@@ -251,8 +249,8 @@ def _contact(ops: T, lo: T, vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, ov
 @ti.func
 def _hertz(lo: T, vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, j, zrw, ov):
     """P_j = ((Zw_j - Zr(x_wj) - z0_j) / G)^(3/2), zero without contact; running extremes.
-    ``ov + 6 + j`` is wheel j's displacement."""
-    delta = st[ov + 6 + j] - zrw - z0[b, j, n]
+    ``ov + DOF_ZW + j`` is wheel j's displacement."""
+    delta = st[ov + L.DOF_ZW + j] - zrw - z0[b, j, n]
     P = 0.0
     if delta > 0.0:
         P = ti.pow(delta / vp[b, lo.vp.G], 1.5)
@@ -267,20 +265,22 @@ def _hertz(lo: T, vp: T, z0: T, st: T, win: T, ip: T, met: T, b, n, j, zrw, ov):
 
 
 @ti.func
-def _support(vp: T, st: T, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb, osp, voided: ti.template(), kw):
+def _support(lay: T, vp: T, st: T, b, i, ov, ca, zl, vl, zn, vn):
     """Pad, ballast, subgrade and shear forces at sleeper i; sleeper and ballast accelerations.
 
     zl, vl and zn, vn: ballast of its neighbours. Returns this sleeper's ballast Zb, Vb (the next
     sleeper's left neighbour). All loads before the stores (Taichi reloads after a store).
-    Without voided sleepers in the launch (``voided`` False) the contact test is compiled out:
+    Without voided sleepers in the launch (``lay.voided`` False) the contact test is compiled out:
     with gap = 0 it changes nothing. The running maxima are not kept here but in one vectorised
     pass after this loop (primitives.peaks, from the rows stored here): a store here, even only
     where a maximum grew, makes Taichi reload every pointer.
     """
+    o, Np, kw = ti.static(lay.o, lay.Np, lay.lo.vp.Kw)
+    orl, osl, obl = ov + o.r, ov + o.s, ov + o.b
     Kw, Cw = vp[b, kw], vp[b, kw + 1]  # kw: the column of Kw (layout.vp_slots), Cw next
     zr, vr = st[orl + i], st[orl + Np + i]
     zs, vs, zb, vb = st[osl + i], st[osl + Np + i], st[obl + i], st[obl + Np + i]
-    p = osp + i  # support property f of sleeper i is st[p + f * Np]
+    p = ov + o.sp + i  # support property f of sleeper i is st[p + f * Np]
     kp, cp, kb, cb = st[p + L.SP_KP * Np], st[p + L.SP_CP * Np], st[p + L.SP_KB * Np], st[p + L.SP_CB * Np]
     kf, cf, gap = st[p + L.SP_KF * Np], st[p + L.SP_CF * Np], st[p + L.SP_GAP * Np]
     ims, imb = st[p + L.SP_INV_MS * Np], st[p + L.SP_INV_MB * Np]
@@ -288,20 +288,20 @@ def _support(vp: T, st: T, b, i, Np, ca, zl, vl, zn, vn, orl, osl, obl, ofp, ofb
     # ballast: a voided (hanging) sleeper, gap > 0, touches the ballast only once it closes,
     # and the contact only pushes (no damper tension as the sleeper lifts off again)
     fsb = kb * (zs - zb - gap) + cb * (vs - vb)
-    if ti.static(voided):  # noqa: SIM102 - a compile-time test: Taichi drops the block without voided sleepers
+    if ti.static(lay.voided):  # noqa: SIM102 - a compile-time test: Taichi drops the block without voided sleepers
         if gap > 0.0 and (zs - zb <= gap or fsb < 0.0):
             fsb = 0.0
     fbf = kf * zb + cf * vb
     fw = Kw * (2.0 * zb - zl - zn) + Cw * (2.0 * vb - vl - vn)
     st[osl + ca * Np + i] = (frs - fsb) * ims
     st[obl + ca * Np + i] = (fsb - fbf - fw) * imb
-    st[ofp + i] = frs
-    st[ofb + i] = fsb
+    st[ov + o.fp + i] = frs
+    st[ov + o.fb + i] = fsb
     return zb, vb
 
 
 @ti.func
-def _modal_pass(ops: T, lo: T, Y: T, st: T, met: T, b, K, Np, Kp, ca, oq, ofp, oom, oy, orl, oyw, og, sa, ya, f):
+def _modal_pass(ops: T, lay: T, Y: T, st: T, met: T, b, K, ca, ov, oy, sa, ya, f):
     """One pass over Yᵀ, four modes (rows) at a time: the modal accelerations
     q̈_k = -ω_k² q_k - Σ_i Frs_i Y_k(x_i) + Σ_j P_j Y_k(x_wj), and, while those rows are still in
     L1, the rail's acceleration under the sleepers Σ_k Y_k(x_i) q̈_k (its row A_n).
@@ -309,12 +309,14 @@ def _modal_pass(ops: T, lo: T, Y: T, st: T, met: T, b, K, Np, Kp, ca, oq, ofp, o
     dot4 of rows k..k+3 with Frs gives their q̈, then axpy4 adds those rows times q̈ into the
     rail's row; dot_axpy4 does a block's axpy4 and the next block's dot4 in one loop (bit for bit
     the same), so in the vector set neither waits on the other. The modal contact force
-    Σ_j P_j Yw_j is one axpy4 of each car's wheels' rows.
+    Σ_j P_j Yw_j is one axpy4 of each car's wheels' rows. ``oy``: the instance's Yᵀ in Y.
     """
+    lo, o, Np, Kp = ti.static(lay.lo, lay.o, lay.Np, lay.Kp)
+    oq, ofp, oom, og = ov + o.q, ov + o.fp, ov + o.om2, ov + o.g
     for c in ti.static(range(lo.C)):
         P = ti.Vector([met[b, lo.met.force + 4 * c + j] for j in ti.static(range(4))])
-        ops.axpy4_st(st, sa, f, og, oyw + 4 * c * Kp, Kp, 1 if c == 0 else 0, P)
-    rail = orl + ca * Np
+        ops.axpy4_st(st, sa, f, og, ov + o.yw + 4 * c * Kp, Kp, 1 if c == 0 else 0, P)
+    rail = ov + o.r + ca * Np
     a = ops.dot4_table(Y, ya, st, sa, f, oy, ofp, Np)  # rows k..k+3 of Yᵀ (zero past K)
     first = 1
     k = 0
@@ -338,7 +340,8 @@ def _modal_pass(ops: T, lo: T, Y: T, st: T, met: T, b, K, Np, Kp, ca, oq, ofp, o
 
 @ti.func
 def _vehicle(lo: T, vp: T, st: T, met: T, b, ca, ov, c: ti.template()):
-    """Suspension forces and the accelerations of car c (half car, per rail)."""
+    """Suspension forces and the accelerations of car c (half car, per rail), its DOF in the
+    order of layout.VEH_DOF."""
     g = G_ACC
     e = ti.static(L.VP_PER_CAR * c)  # car c's columns of vp
     Mc, Jc, Mt, Jt, Mw = (
@@ -353,26 +356,28 @@ def _vehicle(lo: T, vp: T, st: T, met: T, b, ca, ov, c: ti.template()):
     NVC = ti.static(NV * lo.C)
     X, V, A = ov + NV * c, ov + NVC + NV * c, ov + ca * NVC + NV * c  # rows of car c's state
     mp = ti.static(lo.met.force + 4 * c)  # its wheels' contact forces
-    Zc, bc, vZc, vbc = st[X], st[X + 1], st[V], st[V + 1]
+    ZC, BC, ZT, BT, ZW = ti.static(L.DOF_ZC, L.DOF_BC, L.DOF_ZT, L.DOF_BT, L.DOF_ZW)
+    Zc, bc, vZc, vbc = st[X + ZC], st[X + BC], st[V + ZC], st[V + BC]
     F2sum, F2mom = 0.0, 0.0
     for i in ti.static(range(2)):
         s = 1.0 - 2.0 * i  # +1 front bogie, -1 rear
-        Zt, bt, vZt, vbt = st[X + 2 + 2 * i], st[X + 3 + 2 * i], st[V + 2 + 2 * i], st[V + 3 + 2 * i]
+        zt, btd, w1, w2 = ZT + 2 * i, BT + 2 * i, ZW + 2 * i, ZW + 2 * i + 1  # bogie i, its wheelsets
+        Zt, bt, vZt, vbt = st[X + zt], st[X + btd], st[V + zt], st[V + btd]
         F2 = Ks2 * (Zc + s * lc * bc - Zt) + Cs2 * (vZc + s * lc * vbc - vZt)
         F2sum += F2
         F2mom += s * F2
-        Fa = Ks1 * (Zt + lt * bt - st[X + 6 + 2 * i]) + Cs1 * (vZt + lt * vbt - st[V + 6 + 2 * i])
-        Fb = Ks1 * (Zt - lt * bt - st[X + 7 + 2 * i]) + Cs1 * (vZt - lt * vbt - st[V + 7 + 2 * i])
-        st[A + 2 + 2 * i] = (Mt * g + F2 - Fa - Fb) / Mt
-        st[A + 3 + 2 * i] = -lt * (Fa - Fb) / Jt
-        st[A + 6 + 2 * i] = (Mw * g + Fa - met[b, mp + 2 * i]) / Mw
-        st[A + 7 + 2 * i] = (Mw * g + Fb - met[b, mp + 2 * i + 1]) / Mw
-    st[A] = (Mc * g - F2sum) / Mc
-    st[A + 1] = -lc * F2mom / Jc
+        Fa = Ks1 * (Zt + lt * bt - st[X + w1]) + Cs1 * (vZt + lt * vbt - st[V + w1])
+        Fb = Ks1 * (Zt - lt * bt - st[X + w2]) + Cs1 * (vZt - lt * vbt - st[V + w2])
+        st[A + zt] = (Mt * g + F2 - Fa - Fb) / Mt
+        st[A + btd] = -lt * (Fa - Fb) / Jt
+        st[A + w1] = (Mw * g + Fa - met[b, mp + 2 * i]) / Mw
+        st[A + w2] = (Mw * g + Fb - met[b, mp + 2 * i + 1]) / Mw
+    st[A + ZC] = (Mc * g - F2sum) / Mc
+    st[A + BC] = -lc * F2mom / Jc
 
 
 @ti.func
-def _record(lo: T, ip: T, Yp: T, st: T, hist: T, met: T, b, n, K, Np, Kp, ca, ov, oq, orl, osl, obl, ofp, ofb, osp):
+def _record(lay: T, ip: T, Yp: T, st: T, hist: T, met: T, b, n, K, ca, ov):
     """Running maxima: the vehicles', and the rail's over the monitored sleepers (the supports'
     come from the per-sleeper maxima at the end, :func:`_monitored_peaks`); the decimated
     histories, car by car (layout.hist_slots).
@@ -380,16 +385,19 @@ def _record(lo: T, ip: T, Yp: T, st: T, hist: T, met: T, b, n, K, Np, Kp, ca, ov
     The maxima are kept in registers over the loop and stored once (a store into met inside the
     loop would reload every pointer at every sleeper).
     """
+    lo, o, Np, Kp = ti.static(lay.lo, lay.o, lay.Np, lay.Kp)
     C, mi, hi = ti.static(lo.C, lo.met, lo.hist)
+    ZC, ZT, ZW = ti.static(L.DOF_ZC, L.DOF_ZT, L.DOF_ZW)
+    oq, orl, osl, obl = ov + o.q, ov + o.r, ov + o.s, ov + o.b
     A = ov + ca * NV * C  # the vehicles' accelerations, car c's from A + NV c
     if n > 0:
         aw = met[b, mi.wheelset_acc_max]
         for c in ti.static(range(C)):
             for j in ti.static(range(4)):
-                aw = ti.max(aw, ti.abs(st[A + NV * c + 6 + j]))
+                aw = ti.max(aw, ti.abs(st[A + NV * c + ZW + j]))
         ac = met[b, mi.carbody_acc_max]
         for c in ti.static(range(C)):
-            ac = ti.max(ac, ti.abs(st[A + NV * c]))
+            ac = ti.max(ac, ti.abs(st[A + NV * c + ZC]))
         ar, dr, ab = met[b, mi.rail_acc_max], met[b, mi.rail_deflection_max], met[b, mi.ballast_acc_max]
         for i in range(ip[b, L.IP_MON0], ip[b, L.IP_MON1]):
             ar = ti.max(ar, ti.abs(st[orl + ca * Np + i]))
@@ -405,10 +413,10 @@ def _record(lo: T, ip: T, Yp: T, st: T, hist: T, met: T, b, n, K, Np, Kp, ca, ov
         if ip[b, L.IP_HIST] == 1:
             for c in ti.static(range(C)):
                 for j in range(4):
-                    hist[b, r, hi.wheelset_acc + 4 * c + j] = st[A + NV * c + 6 + j]
-                hist[b, r, hi.bogie_acc + 2 * c] = st[A + NV * c + 2]
-                hist[b, r, hi.bogie_acc + 2 * c + 1] = st[A + NV * c + 4]
-                hist[b, r, hi.carbody_acc + c] = st[A + NV * c]
+                    hist[b, r, hi.wheelset_acc + 4 * c + j] = st[A + NV * c + ZW + j]
+                hist[b, r, hi.bogie_acc + 2 * c] = st[A + NV * c + ZT]
+                hist[b, r, hi.bogie_acc + 2 * c + 1] = st[A + NV * c + ZT + 2]
+                hist[b, r, hi.carbody_acc + c] = st[A + NV * c + ZC]
             for p in range(ip[b, L.IP_NPROBE]):
                 d, a = 0.0, 0.0
                 for k in range(K):
@@ -420,20 +428,20 @@ def _record(lo: T, ip: T, Yp: T, st: T, hist: T, met: T, b, n, K, Np, Kp, ca, ov
                 hist[b, r, c + L.PROBE_RAIL_ACC] = a
                 hist[b, r, c + L.PROBE_SLEEPER_ACC] = st[osl + ca * Np + i]
                 hist[b, r, c + L.PROBE_BALLAST_ACC] = st[obl + ca * Np + i]
-                hist[b, r, c + L.PROBE_RAIL_SEAT] = st[ofp + i]
+                hist[b, r, c + L.PROBE_RAIL_SEAT] = st[ov + o.fp + i]
                 hist[b, r, c + L.PROBE_SLEEPER_DISP] = st[osl + i]
-                hist[b, r, c + L.PROBE_BALLAST_FORCE] = st[ofb + i]
+                hist[b, r, c + L.PROBE_BALLAST_FORCE] = st[ov + o.fb + i]
 
 
 @ti.func
-def _monitored_peaks(lo: T, ip: T, st: T, met: T, b, Np, omx):
+def _monitored_peaks(lay: T, ip: T, st: T, met: T, b, ov):
     """The support metrics over the monitored sleepers, from the per-sleeper maxima (the same
     values as maxima taken at every step over those sleepers: a maximum of maxima)."""
-    mi = ti.static(lo.met)
+    mi, Np = ti.static(lay.lo.met, lay.Np)
     fp, as_ = met[b, mi.pad_force_max], met[b, mi.sleeper_acc_max]
     fb, fs = met[b, mi.ballast_force_max], met[b, mi.subgrade_force_max]
     for i in range(ip[b, L.IP_MON0], ip[b, L.IP_MON1]):
-        m = omx + i
+        m = ov + lay.o.mx + i
         fp = ti.max(fp, st[m + L.SX_FP * Np])
         as_ = ti.max(as_, st[m + L.SX_AS * Np])
         fb = ti.max(fb, st[m + L.SX_FB * Np])

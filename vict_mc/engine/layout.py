@@ -231,3 +231,23 @@ class KernelLayout(NamedTuple):
 def kernel_layout(C: int) -> KernelLayout:
     """The :class:`KernelLayout` of C cars."""
     return KernelLayout(C, *ip_slots(C), VpIndex(*vp_slots(C)), MetIndex(*met_index(C)), HistIndex(*hist_index(C)))
+
+
+class StaticLayout(NamedTuple):
+    """Everything the kernel of one launch takes at compile time (``ti.template()``): the padded
+    sizes, the number of cars, whether any instance has a voided sleeper, the indices of ip,
+    vp, met and hist (:class:`KernelLayout`) and the offsets of the parts of an instance's block
+    of st from its start (:class:`StOffsets`). With the instance's base offset into st, that is
+    every index the kernel uses."""
+
+    Np: int
+    Kp: int
+    C: int
+    voided: bool
+    lo: KernelLayout
+    o: StOffsets
+
+
+def static_layout(Np: int, Kp: int, C: int, voided: bool) -> StaticLayout:
+    """The :class:`StaticLayout` of a launch of padded sizes Np, Kp and C cars."""
+    return StaticLayout(Np, Kp, C, bool(voided), kernel_layout(C), st_offsets_static(Np, Kp, C))
