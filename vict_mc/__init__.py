@@ -20,8 +20,8 @@ __version__ = "0.1.0"
 
 _API = {
     "load_study": "design.study", "Study": "design.study", "StudyError": "design.study", "ParameterError": "errors",
-    "RunError": "errors", "simulate": "api", "Simulation": "api", "run": "api", "open_run": "api",
-    "Run": "api", "report": "api",
+    "RunError": "errors", "describe": "api", "simulate": "api", "Simulation": "api", "run": "api",
+    "open_run": "api", "Run": "api", "report": "api",
 }  # fmt: skip
 __all__ = ["__version__", *_API]
 

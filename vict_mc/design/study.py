@@ -174,7 +174,7 @@ class Study:
 
     def resolved(self, point: dict[str, Any] | None = None) -> dict[str, Any]:
         """The base parameters with some dotted paths set: the tables and lists on those paths
-        are new, the rest is the base's own (read only; a deep copy took 5 % of a build)."""
+        are new, the rest is the base's own (read only: not deep-copied)."""
         tree = dict(self.base)
         for path, value in (point or {}).items():
             set_path(tree, path, value)

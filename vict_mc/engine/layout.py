@@ -13,12 +13,11 @@ from typing import NamedTuple
 from .metric_table import MET_METRIC_SLOTS, SLEEPER_ROWS
 
 PAD_N = 8  # sleepers: a 512-bit vector of doubles. The rows of Yᵀ are Np long; vecops.bc's dot
-# products take 16 a trip, then the last 8 (bit for bit a trip over 8 more zeros). Padding N to
-# 16 ran 23 % more columns for 52 sleepers: 8 is 4-7 % faster there (benchmarks/padding.py)
-PAD_K = 16  # modes: padding K to 8 was no faster, and 1-8 % slower at 498 DOF (248 modes, not 256)
+# products take 16 a trip, then the last 8 (bit for bit a trip over 8 more zeros)
+PAD_K = 16  # modes: vecops.bc's passes take rows of Yᵀ four at a time (the padding measured
+# fastest: reports/performance_log.md, also for PAD_N)
 ALIGN = 64  # bytes: st and Y start on a cache line, and so does every row vecops.bc reads or
-# writes (a 512-bit load that straddles two lines costs two; misaligned, as NumPy's 16-byte
-# aligned arrays are, the pass over Yᵀ took 1.6x as long: benchmarks/modal_pass_micro.py)
+# writes (a 512-bit load that straddles two lines costs two)
 
 
 def padded_n(n: int) -> int:

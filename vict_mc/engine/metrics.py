@@ -92,7 +92,6 @@ from __future__ import annotations
 
 import functools
 import math
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -188,8 +187,7 @@ def _lowpass_design(order: int, cutoff_hz: float, dt: float) -> tuple[np.ndarray
 
     One design for both (``butter(..., output="sos")`` makes its sections from the same zeros
     and poles), cached for the instances that share a time step (``solver.dt``, or ``dt_max``
-    where the stable limit does not set it): the designs were half of the metrics' time
-    (``benchmarks/build_profile.py --metrics``)."""
+    where the stable limit does not set it)."""
     z, poles, k = signal.butter(order, cutoff_hz, btype="low", fs=1.0 / dt, output="zpk")
     sos = signal.zpk2sos(z, poles, k)
     sos.flags.writeable = False  # shared by the cache's callers (who filter with a copy)
@@ -347,7 +345,7 @@ def summarise_impacts(
             first = min(refs)
             out |= wheel if wheel["impact_passages"] else _NO_IMPACT
     for k in (1, 2):  # the vehicle's (or train's) pass: the largest over its wheels
-        found = [v for c, v in out.items() if re.fullmatch(rf"p{k}_w\d+_kN", c) and math.isfinite(v)]
+        found = [out[f"p{k}_w{j}_kN"] for j in range(1, len(forces) + 1) if math.isfinite(out[f"p{k}_w{j}_kN"])]
         out[f"p{k}_max_kN"] = max(found) if found else math.nan
     return out
 

@@ -321,7 +321,7 @@ def peaks() -> str:
 
 def source() -> str:
     parts = [HEADER, dot(ROWS), axpy(ROWS), dot_axpy(ROWS)]  # rows of Yᵀ (kernels._modal_pass)
-    parts += [advance(), sines(4)]  # the kernel's four wheels; one row alone earned nothing measurable
+    parts += [advance(), sines(4)]  # the kernel's four wheels
     parts += [peaks()]
     return "".join(parts)
 

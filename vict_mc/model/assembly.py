@@ -199,7 +199,7 @@ def track_matrices(sup: Supports, Y: np.ndarray, omega2: np.ndarray, Kb: np.ndar
         (Kt, sup.Kp, kb, sup.Kf, sup.Kw),
         (Ct, sup.Cp, sup.Cb, sup.Cf, sup.Cw),
     ):
-        # pad: e = Y_i·q - Zs_i (blocks by slices: np.ix_ took a third of the assembly)
+        # pad: e = Y_i·q - Zs_i (blocks by slices, not np.ix_: reports/performance_log.md)
         q, zs = slice(0, K), slice(K, K + N)
         mat[q, q] += Y.T @ (pad[:, None] * Y)
         mat[q, zs] -= Y.T * pad

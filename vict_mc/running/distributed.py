@@ -456,9 +456,9 @@ def _restore_malloc_thresholds() -> None:
 
     Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``
     (``distributed.nanny.pre-spawn-environ``), which also freezes glibc's mmap threshold at
-    128 KiB: every array above that is mmap'ed and page-faulted afresh. Building instances
-    (assembly, statics) took 1.6-1.9x as long in such a worker as in a plain process (measured on
-    the 2-core machine of docs/cluster.md); large thresholds restore the plain-process speed."""
+    128 KiB: every array above that is mmap'ed and page-faulted afresh, which slows building
+    instances (assembly, statics) in such a worker (reports/performance_log.md); large thresholds
+    restore the plain-process speed."""
     if "MALLOC_TRIM_THRESHOLD_" not in os.environ or not sys.platform.startswith("linux"):
         return
     try:

@@ -172,8 +172,8 @@ def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
     those processes start (a second or so of imports) and build the next ones.
 
     Taichi holds the GIL for the whole of a launch, so the pool's threads send a request (and
-    take in a result) only between launches: keep what goes to these processes small. Sending
-    them each chunk's results to make its tables left them idle (reports/performance_log.md, 36b)."""
+    take in a result) only between launches: keep what goes to these processes small (the
+    tables are made here, not there: reports/performance_log.md, 36b)."""
     items = list(todo.items())
     if len(items) < 2 or workers < 1:
         for c, idx in items:
@@ -274,8 +274,7 @@ def estimate(study: Study, first: Model) -> dict:
     kernel's time plus the build's core time spread over the cores, or the build's time in its
     processes where they are too few to keep up (see :func:`default_build_workers`). It is
     rough: for ``studies/mc_random_track.toml`` at 1024 instances, chunks of 16, it said
-    14-15 s on this 2-core machine, and the run took 16-17 s (before, kernel plus build over the
-    build processes, it said 19-29 s for a run of 20 s)."""
+    14-15 s on a 2-core machine, and the run took 16-17 s."""
     import dataclasses
 
     steps = first.n_steps * study.n_instances
