@@ -132,7 +132,7 @@ def _wheel_pattern(template: str) -> re.Pattern:
     return re.compile(re.escape(head) + r"(\d+)" + re.escape(tail))
 
 
-_FORCE_IN = "at the monitored sleepers (``metrics.monitor_half_width_m`` either side of the defect)"
+_MONITORED = "at the monitored sleepers (``metrics.monitor_half_width_m`` either side of the defect)"
 
 METRICS: tuple[MetricSpec, ...] = (
     # P1/P2: post-processing of the force windows (vict_mc.engine.metrics, docs/p1-p2.md)
@@ -161,19 +161,19 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("wheelset_accel_max_g", "peak wheelset acceleration", "g", kernel="met.wheelset_acc_max", start=0.0,
                doc="The largest |acceleration| of any wheelset."),
     MetricSpec("rail_accel_max_g", "peak rail acceleration", "g", kernel="met.rail_acc_max", start=0.0,
-               doc=f"The largest |acceleration| of the rail {_FORCE_IN}."),
+               doc=f"The largest |acceleration| of the rail {_MONITORED}."),
     MetricSpec("sleeper_accel_max_g", "peak sleeper acceleration", "g", kernel="met.sleeper_acc_max", start=0.0,
-               doc=f"The largest |acceleration| of a sleeper {_FORCE_IN}."),
+               doc=f"The largest |acceleration| of a sleeper {_MONITORED}."),
     MetricSpec("ballast_accel_max_g", "peak ballast acceleration", "g", kernel="met.ballast_acc_max", start=0.0,
-               doc=f"The largest |acceleration| of the ballast {_FORCE_IN}."),
+               doc=f"The largest |acceleration| of the ballast {_MONITORED}."),
     MetricSpec("rail_deflection_max_mm", "peak rail deflection", "mm", kernel="met.rail_deflection_max", start=-BIG,
-               doc=f"The largest downward rail deflection {_FORCE_IN}."),
+               doc=f"The largest downward rail deflection {_MONITORED}."),
     MetricSpec("pad_force_max_kN", "peak rail pad force", "kN", kernel="met.pad_force_max", start=-BIG,
-               doc=f"The largest rail-seat (pad) force {_FORCE_IN}, compression positive."),
+               doc=f"The largest rail-seat (pad) force {_MONITORED}, compression positive."),
     MetricSpec("ballast_force_max_kN", "peak ballast force", "kN", kernel="met.ballast_force_max", start=-BIG,
-               doc=f"The largest sleeper-ballast force {_FORCE_IN}, compression positive."),
+               doc=f"The largest sleeper-ballast force {_MONITORED}, compression positive."),
     MetricSpec("subgrade_force_max_kN", "peak subgrade force", "kN", kernel="met.subgrade_force_max", start=-BIG,
-               doc=f"The largest ballast-subgrade force {_FORCE_IN}, compression positive."),
+               doc=f"The largest ballast-subgrade force {_MONITORED}, compression positive."),
     MetricSpec("carbody_accel_max_g", "peak car body acceleration", "g", kernel="met.carbody_acc_max", start=0.0,
                doc="The largest |acceleration| of any car body."),
     MetricSpec("rail_seat_force_max_kN", "peak rail-seat force, any sleeper", "kN", kernel="sleeper.rail_seat_force",
