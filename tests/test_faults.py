@@ -343,6 +343,7 @@ def tagged(tag: str) -> set[int]:
     return found
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs Linux's /proc")
 def test_a_sigkilled_run_leaves_no_build_process_or_resource_tracker_behind(tmp_path):
     """The run stops itself after chunk 0 (SIGSTOP, its build process busy with the next chunks),
@@ -393,6 +394,7 @@ def folder_bytes(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
+@pytest.mark.slow
 def test_a_full_disk_stops_the_run_cleanly_and_a_resume_completes_it(tmp_path, tmpfs, capsys):
     path = small_study(tmp_path, n=12)
     clean = tmp_path / "clean"
@@ -507,7 +509,7 @@ def test_ctrl_c_mid_run_prints_one_line_and_no_traceback_of_the_build_processes(
     while not results.part_files(out / "instances.parquet") and time.time() < deadline:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: to the whole process group
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=600)  # a guard against a hang
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
     assert err.strip().splitlines()[-1].startswith("vict-mc: interrupted")

@@ -6,8 +6,10 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from . import __version__
@@ -87,6 +89,10 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--out", type=Path, required=True)
     f.add_argument("--restart", action="store_true", help="run the studies again instead of resuming OUT/runs")
 
+    ex = sub.add_parser("examples", help="copy the example studies (quickstart, Monte-Carlo, reliability, the "
+                                         "paper's figures) into a folder")  # fmt: skip
+    ex.add_argument("folder", type=Path, help="where to copy them (created if missing; nothing is overwritten)")
+
     b = sub.add_parser("bench", help="throughput benchmark of the batch kernel")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--batch", type=_positive_int, default=64)
@@ -129,8 +135,13 @@ def _run(args) -> int:
     study = load_study(args.study, args.overrides)
     out = args.out or Path("runs") / study.name
     t0 = time.perf_counter()
-    df = api.run(study, out, chunk_size=args.chunk_size, threads=args.threads, quiet=args.quiet,
-                 restart=args.restart, dask=_dask_options(args), build_workers=args.build_workers)  # fmt: skip
+    if (same := study.identical_instances_warning()) is not None:
+        print(f"vict-mc: warning: {same}", file=sys.stderr)
+    with warnings.catch_warnings():
+        if same is not None:  # said above, in the command line's words; api.run would warn again
+            warnings.filterwarnings("ignore", message=re.escape(same))
+        df = api.run(study, out, chunk_size=args.chunk_size, threads=args.threads, quiet=args.quiet,
+                     restart=args.restart, dask=_dask_options(args), build_workers=args.build_workers)  # fmt: skip
     took = time.perf_counter() - t0
     if study.reliability is not None:
         from .running.reliability_run import RESULT
@@ -140,13 +151,22 @@ def _run(args) -> int:
         print(
             f"{study.name}: {len(estimates)} reliability analysis(es), {n} instances in {took:.1f} s -> {out}/{RESULT}"
         )
+        print(f"next: vict-mc report {out}")
         return 0
     ok = int((df["status"] == "ok").sum())
     warned = int(df["status"].str.startswith("warning: ").sum())
     failed = len(df) - ok - warned
     notes = ", ".join([f"{ok} ok"] + [f"{warned} with warnings"] * bool(warned) + [f"{failed} failed"] * bool(failed))
     print(f"{study.name}: {len(df)} instances ({notes}) in {took:.1f} s -> {out}")
+    _headline(study, df, out)
     return 0
+
+
+def _headline(study, df, out: Path) -> None:
+    """The run's P1 and P2 and the next command (:mod:`vict_mc.reporting.headline`)."""
+    from .reporting import headline
+
+    print(*headline.lines(df, list(study.sweep), study.is_random, out), sep="\n")
 
 
 def _dask_options(args):
@@ -165,6 +185,8 @@ def _validate(args) -> int:
     study = load_study(args.study, args.overrides)
     lines = api.describe(study, args.chunk_size)
     print(f"study {study.name!r} ({args.study}): valid")
+    if (same := study.identical_instances_warning()) is not None:
+        print(f"vict-mc: warning: {same}", file=sys.stderr)
     for line in lines:
         print(f"  {line}")
     return 0
@@ -196,6 +218,16 @@ def _report(args) -> int:
     return 0
 
 
+def _examples(args) -> int:
+    from .design import examples
+
+    written = examples.copy_to(args.folder)
+    print(f"{len(written)} example files -> {args.folder}")
+    quickstart = args.folder / "quickstart.toml"
+    print(f"next: vict-mc run {quickstart}")
+    return 0
+
+
 def _bench(args) -> int:
     if not args.json:
         from .bench.command import main as bench_main
@@ -220,6 +252,7 @@ _COMMANDS = {
     "rerun": _rerun,
     "figures": _figures,
     "report": _report,
+    "examples": _examples,
 }
 
 

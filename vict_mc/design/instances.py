@@ -20,6 +20,7 @@ import numpy as np
 
 from ..model import fields as tf
 from ..model.assembly import geometry
+from ..model.irregularity import StudyDefaults
 from ..model.params import Case, ParameterError, Track, Vehicle, consist_offsets
 from ..numerics.sampling import Distribution, is_distribution
 from .schema import (
@@ -125,7 +126,8 @@ def build_case(tree: dict[str, Any], file: Path) -> tuple[Case, tf.TrackFields]:
     objs["vehicle"] = cars[0]
     objs["track"] = _construct(Track, nominal, file, "track")
     irregularities = tuple(
-        _build_irregularity(t, i, file, objs["contact"].R) for i, t in enumerate(tree["irregularity"])
+        _build_irregularity(t, i, file, objs["contact"].R, objs["vehicle"].speed_kmh)
+        for i, t in enumerate(tree["irregularity"])
     )
     case = Case(
         vehicle=objs["vehicle"],
@@ -168,14 +170,15 @@ def _train(tree: dict | list, file: Path) -> tuple[tuple[Vehicle, ...], tuple[fl
     return tuple(cars), tuple(gaps)
 
 
-def _build_irregularity(table: dict, index: int, file: Path, R: float):
+def _build_irregularity(table: dict, index: int, file: Path, R: float, speed_kmh: float):
     """Entry ``index`` of ``[[irregularity]]``, built by its kind
-    (:meth:`vict_mc.model.irregularity.Irregularity.from_study`)."""
+    (:meth:`vict_mc.model.irregularity.Irregularity.from_study`), with the study's defaults: the
+    contact's wheel radius ``R`` [m] and the vehicle's ``speed_kmh``."""
     key = f"irregularity.{index}"
     cls = irregularity_kinds()[table["kind"]]
     values = {k: v for k, v in table.items() if k != "kind"}
     try:
-        return cls.from_study(_typed(cls, values), file.parent, R)
+        return cls.from_study(_typed(cls, values), file.parent, StudyDefaults(R, speed_kmh))
     except ParameterError as exc:
         field = exc.key.rsplit(".", 1)[-1]
         raise StudyError(file, f"{key}.{field}", exc.message) from None

@@ -25,7 +25,7 @@ import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, NoReturn
+from typing import Any, ClassVar, NamedTuple, NoReturn
 
 import numpy as np
 
@@ -92,6 +92,16 @@ See :class:`vict_mc.model.params.Bound`; the parameters' own bounds are
 :data:`vict_mc.model.params.PLAUSIBLE`."""
 
 
+class StudyDefaults(NamedTuple):
+    """What the rest of a study gives an irregularity kind beside its own table (rule 3 of
+    :class:`Irregularity`)."""
+
+    R: float
+    """The wheel radius of ``[contact]`` [m]."""
+    speed_kmh: float
+    """The vehicle's speed (a train's: its first car's) [km/h]."""
+
+
 class Irregularity(abc.ABC):
     """What an irregularity kind is and must provide (the protocol every kind follows).
 
@@ -108,7 +118,10 @@ class Irregularity(abc.ABC):
        values in ``__post_init__``, raising ``ParameterError("irregularity.<kind>.<key>", ...)``
        (the study layer names the entry: ``irregularity.<index>.<key>``), its plausibility
        bounds entries of :data:`PLAUSIBLE` by that key.
-    3. A field ``R`` (a wheel radius) is set from ``[contact] R`` unless the study file gives it.
+    3. What the rest of the study gives a kind comes to :meth:`from_study` as its
+       :class:`StudyDefaults`: a field ``R`` (a wheel radius) is set from ``[contact] R`` unless
+       the study file gives it; a kind that takes another default (a track quality class's line
+       speed, from the vehicle's speed) overrides :meth:`from_study` and says so.
     4. Under the wheels it is either a track irregularity (:class:`TrackIrregularity`:
        :meth:`~TrackIrregularity.track_z0` and :meth:`~TrackIrregularity.track_breakpoints` on
        the track coordinate, met by every wheelset in turn) or a wheel irregularity
@@ -149,12 +162,12 @@ class Irregularity(abc.ABC):
         return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
-    def from_study(cls, values: dict[str, Any], folder: Path, R: float) -> Irregularity:
+    def from_study(cls, values: dict[str, Any], folder: Path, defaults: StudyDefaults) -> Irregularity:
         """The irregularity of a study file's table (``values``, its keys but ``kind``, lists
-        of numbers as tuples), ``folder`` the study file's, ``R`` the ``[contact]`` wheel
-        radius [m] (rule 3). Raises ParameterError for a bad value."""
+        of numbers as tuples), ``folder`` the study file's, ``defaults`` what the rest of the
+        study gives it (rule 3). Raises ParameterError for a bad value."""
         if "R" in cls.study_keys():
-            values = {"R": R} | values
+            values = {"R": defaults.R} | values
         return cls(**values)
 
 
@@ -404,7 +417,7 @@ class Profile(TrackIrregularity):
         return ("file",)
 
     @classmethod
-    def from_study(cls, values: dict[str, Any], folder: Path, R: float) -> Profile:
+    def from_study(cls, values: dict[str, Any], folder: Path, defaults: StudyDefaults) -> Profile:
         """The profile of the CSV file ``values["file"]``, a relative path read from ``folder``."""
         if "file" not in values:
             raise ParameterError("file", "expected the path of a CSV of x [m], z [m]")

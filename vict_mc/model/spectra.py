@@ -34,6 +34,7 @@ midpoint-rule bias from the steep Ω⁻⁴ tail).
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,8 +43,8 @@ from typing import ClassVar, Protocol
 import numpy as np
 from scipy import integrate, special
 
-from .irregularity import PLAUSIBLE, Irregularity, Profile
-from .params import ParameterError, require
+from .irregularity import PLAUSIBLE, Irregularity, Profile, StudyDefaults
+from .params import ParameterError, preset_values, require
 
 _KEY = "irregularity.random_profile"
 WAVES_PER_DECADE = 200
@@ -179,6 +180,53 @@ SPECTRA: dict[str, Spectrum] = {
 }
 """Known spectra by name. No short-wave rail-roughness spectrum: none with a sourced table was
 found."""
+
+
+# --------------------------------------------------------------------------------------------
+# EN 13848-6 track quality classes of the D1 standard deviation (vict_mc/presets/track_quality.toml,
+# which holds the limits with their sources and the rules for the open ends and missing limits).
+# --------------------------------------------------------------------------------------------
+QUALITY_CLASSES = ("A", "B", "C", "D", "E")
+"""EN 13848-6's track quality classes, best to worst."""
+QUALITY_TABLE = "EN13848-6"
+"""The table of vict_mc/presets/track_quality.toml the classes come from."""
+
+
+def quality_class_limits(speed_kmh: float) -> dict[str, tuple[float, float]]:
+    """Each class's D1 SD interval (lower, upper] [mm] at line speed ``speed_kmh`` [km/h].
+
+    The limits of the speed band holding ``speed_kmh`` (bands up to and including their
+    ``up_to_kmh``); class A from ``a_floor`` x A/B, class E up to ``e_ceiling`` x D/E; a band
+    without a B/C limit gets it at the mean, over the bands that have one, of its fraction of
+    the way from A/B to C/D (the preset file states these rules and its sources).
+    """
+    key = f"{_KEY}.quality_speed_kmh"
+    v = _number(speed_kmh, key)
+    table = preset_values("track_quality", QUALITY_TABLE)
+    bands = sorted(table["band"], key=lambda b: b["up_to_kmh"])
+    require(v > 0, key, f"expected a speed > 0 km/h, got {v:g}")
+    top = bands[-1]["up_to_kmh"]
+    require(v <= top, key, f"no class limits above {top:g} km/h (the sources' bands end there), got {v:g}")
+    band = next(b for b in bands if v <= b["up_to_kmh"])
+    given = [(b["BC"] - b["AB"]) / (b["CD"] - b["AB"]) for b in bands if "BC" in b]
+    bc = band.get("BC", band["AB"] + float(np.mean(given)) * (band["CD"] - band["AB"]))
+    edges = (table["a_floor"] * band["AB"], band["AB"], bc, band["CD"], band["DE"], table["e_ceiling"] * band["DE"])
+    return {c: (edges[k], edges[k + 1]) for k, c in enumerate(QUALITY_CLASSES)}
+
+
+def quality_class_sd(quality_class: object, speed_kmh: float, fraction: float) -> float:
+    """The D1 SD [mm] of a track of ``quality_class`` at line speed ``speed_kmh`` [km/h], at
+    ``fraction`` (0 < fraction <= 1) of the way through its interval: lower + fraction x (upper -
+    lower), so that the class's upper limit is in it and its lower limit is not."""
+    key = f"{_KEY}.quality_class"
+    if quality_class not in QUALITY_CLASSES:
+        close = difflib.get_close_matches(str(quality_class).upper(), QUALITY_CLASSES, n=1, cutoff=0.5)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        require(False, key, f"expected one of {', '.join(QUALITY_CLASSES)}, got {quality_class!r}{hint}")
+    q = _number(fraction, f"{_KEY}.quality_fraction")
+    require(0 < q <= 1, f"{_KEY}.quality_fraction", f"expected 0 < fraction <= 1, got {q:g}")
+    lo, hi = quality_class_limits(speed_kmh)[quality_class]  # type: ignore[index]
+    return lo + q * (hi - lo)
 
 
 # --------------------------------------------------------------------------------------------
@@ -376,6 +424,21 @@ class RandomProfile(Irregularity):
     sd_band_m: tuple[float, float] = D1_BAND_M
     """Wavelength band (shortest, longest] [m] of ``sd_mm`` (default D1, 3-25 m); inside the
     sampled ``wavelength_m``."""
+    quality_class: str | None = None
+    """EN 13848-6 track quality class, "A" (best) to "E": sets the D1 SD (as ``sd_mm`` would) inside
+    that class's limits for the speed band of ``quality_speed_kmh``, at ``quality_fraction`` of
+    the way through them (limits, sources and the rules for class A's and E's open ends and
+    for bands without a B/C limit: vict_mc/presets/track_quality.toml). Give it or ``sd_mm``,
+    not both."""
+    quality_speed_kmh: float | None = None
+    """Line speed [km/h] whose band sets the class limits (bands: up to 80, 120, 160, 200,
+    250 km/h); default the vehicle's speed (a train's: its first car's), per instance."""
+    quality_fraction: float = 0.5
+    """Where in its class the track lies, 0 < q <= 1: the SD = lower + q (upper - lower)
+    (the class's upper limit is in it, its lower limit is not). Default 0.5, mid-class; in a
+    Monte-Carlo or reliability study that does not give it, uniform on (0, 1) through the
+    design (a random input, ``irregularity.<j>.quality_fraction``), so the SD is uniform over
+    the class."""
     dx_m: float | None = None
     """Grid step of the realised polyline [m]; None: λ_min / 40. Linear interpolation of a
     sinusoid of wavelength λ at step h errs by at most (π h/λ)²/2 of its amplitude: 0.31 % for
@@ -388,6 +451,14 @@ class RandomProfile(Irregularity):
     random: ClassVar[bool] = True  # realised per instance (rule 6 of Irregularity)
     key_text: ClassVar[dict[str, str]] = {"spectrum": f"The spectrum: one of {', '.join(f'`{n}`' for n in SPECTRA)}."}
 
+    @classmethod
+    def from_study(cls, values: dict, folder, defaults: StudyDefaults) -> RandomProfile:
+        """As every kind (rule 3 of Irregularity), and with a ``quality_class`` its line speed
+        ``quality_speed_kmh`` defaults to the vehicle's speed."""
+        if values.get("quality_class") is not None:
+            values = {"quality_speed_kmh": defaults.speed_kmh} | values
+        return super().from_study(values, folder, defaults)
+
     def __post_init__(self) -> None:
         _spectrum(self.spectrum)
         lo, hi = _band(self.wavelength_m)
@@ -396,7 +467,9 @@ class RandomProfile(Irregularity):
         object.__setattr__(self, "wavelength_m", (lo, hi))
         object.__setattr__(self, "scale", _scale(self.scale))
         PLAUSIBLE[f"{_KEY}.scale"].check(f"{_KEY}.scale", self.scale)
-        if self.sd_mm is not None:
+        if self.quality_class is not None:
+            self._check_class()
+        if self.target_sd_mm is not None:
             self._check_sd(lo, hi)
         if self.dx_m is not None:
             key = f"{_KEY}.dx_m"
@@ -404,17 +477,38 @@ class RandomProfile(Irregularity):
             require(0 < dx <= lo / 2, key, f"expected 0 < dx_m <= λ_min/2 = {lo / 2}, got {dx}")
             object.__setattr__(self, "dx_m", dx)
 
+    @property
+    def target_sd_mm(self) -> float | None:
+        """The SD [mm] in :attr:`sd_band_m` every realisation is scaled to: :attr:`sd_mm`, or
+        the one :attr:`quality_class` sets (:func:`quality_class_sd`); None: the spectrum's own
+        amplitude (:attr:`scale`)."""
+        if self.quality_class is None:
+            return self.sd_mm
+        return quality_class_sd(self.quality_class, self.quality_speed_kmh, self.quality_fraction)
+
+    def _check_class(self) -> None:
+        key = f"{_KEY}.quality_class"
+        require(self.sd_mm is None, key, "give quality_class or sd_mm, not both (the class sets the SD)")
+        band = tuple(float(b) for b in _band(self.sd_band_m))
+        require(band == D1_BAND_M, key, f"the classes are of the D1 band {D1_BAND_M}; got sd_band_m = {band}")
+        speed_key = f"{_KEY}.quality_speed_kmh"
+        require(self.quality_speed_kmh is not None, speed_key, "expected the line speed [km/h] of the class's band")
+        object.__setattr__(self, "quality_speed_kmh", _number(self.quality_speed_kmh, speed_key))
+        object.__setattr__(self, "quality_fraction", _number(self.quality_fraction, f"{_KEY}.quality_fraction"))
+
     def _check_sd(self, lo: float, hi: float) -> None:
         key = f"{_KEY}.sd_mm"
-        sd = _number(self.sd_mm, key)
+        sd = _number(self.target_sd_mm, key)
         require(sd > 0, key, f"expected > 0, got {sd}")
         PLAUSIBLE[key].check(key, sd)
-        require(self.scale == 1.0, key, "give sd_mm or scale, not both (sd_mm sets the amplitude)")
+        given = key if self.sd_mm is not None else f"{_KEY}.quality_class"
+        require(self.scale == 1.0, given, f"give {given.rsplit('.', 1)[1]} or scale, not both (it sets the amplitude)")
         band_key = f"{_KEY}.sd_band_m"
         b_lo, b_hi = _band(self.sd_band_m)
         inside = f"expected a band inside the sampled wavelength_m ({lo:g}, {hi:g}), got ({b_lo:g}, {b_hi:g})"
         require(lo <= b_lo and b_hi <= hi, band_key, inside)
-        object.__setattr__(self, "sd_mm", sd)
+        if self.sd_mm is not None:
+            object.__setattr__(self, "sd_mm", sd)
         object.__setattr__(self, "sd_band_m", (b_lo, b_hi))
 
     @property
@@ -441,7 +535,7 @@ class RandomProfile(Irregularity):
         self, normals: np.ndarray | np.random.Generator, s_start: float, s_end: float
     ) -> tuple[Profile, float]:
         """:meth:`realise`, and the realisation's SD [m] in the D1 band (:data:`D1_BAND_M`) over
-        its grid; NaN where the sampled band does not hold all of D1. With :attr:`sd_mm` the
+        its grid; NaN where the sampled band does not hold all of D1. With :attr:`target_sd_mm` the
         realisation is first scaled so that its SD in :attr:`sd_band_m` over the grid is that."""
         a = _number(s_start, f"{_KEY}.s_start")
         b = _number(s_end, f"{_KEY}.s_end")
@@ -450,11 +544,11 @@ class RandomProfile(Irregularity):
         s = a + h * np.arange(math.ceil((b - a) / h - 1e-9) + 1)
         omega, amp, phi = profile_waves(self.spectrum, normals, self.wavelength_m, self.scale)
         lo, hi = self.wavelength_m
-        d1 = math.nan
-        if self.sd_mm is not None:
-            amp = amp * (self.sd_mm * 1e-3 / band_sd(s, omega, amp, phi, self.sd_band_m))
+        d1, target = math.nan, self.target_sd_mm
+        if target is not None:
+            amp = amp * (target * 1e-3 / band_sd(s, omega, amp, phi, self.sd_band_m))
             if self.sd_band_m == D1_BAND_M:  # scaled to it: no second sum over the band's waves
-                d1 = self.sd_mm * 1e-3
+                d1 = target * 1e-3
         if math.isnan(d1) and lo <= D1_BAND_M[0] and D1_BAND_M[1] <= hi:
             d1 = band_sd(s, omega, amp, phi, D1_BAND_M)
         z = _sum_cosines(s, omega, amp, phi)

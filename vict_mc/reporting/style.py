@@ -10,18 +10,20 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import matplotlib
 
-# Files only, no display: except in a notebook, whose inline backend (Jupyter sets MPLBACKEND) is
-# kept, so that importing vict_mc does not stop the notebook's own figures from showing.
-if "inline" not in os.environ.get("MPLBACKEND", ""):
+# Files only, no display: except in a Jupyter kernel, whose backend is the notebook's to choose
+# (``%matplotlib inline`` even under MPLBACKEND=Agg), so that importing vict_mc never stops the
+# notebook's figures from showing.
+if "ipykernel" not in sys.modules and "inline" not in os.environ.get("MPLBACKEND", ""):
     matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from ..engine.metric_table import metric_spec
+from ..engine.metric_table import SLEEPER, metric_spec
 
 MM = 1 / 25.4
 """One millimetre in inches."""
@@ -65,23 +67,39 @@ LABELS = {
     "rail_acc_m_s2": "rail acceleration",
     "rail_disp_m": "rail deflection",
     "force_w1_kN": "wheel/rail force, wheelset 1",
+    "t_s": "time",
+    "force_kN": "wheel/rail force",
 }
 """Labels of inputs and history channels; a metric's label and unit are its entry's in the table
 of metrics (:func:`vict_mc.engine.metric_table.metric_spec`)."""
 UNIT_OF = {"vehicle.Mw": "kg", "track.Kp": "N/m"}
 
 
+SUPPORTS = "supports."
+"""A column of ``supports.parquet`` named with this prefix (``supports.sleeper_accel_max_g``) is
+labelled as the sleeper's own metric (``instances.parquet``'s of the same name differ)."""
+
+
+def _metric(column: str):
+    """The table of metrics' entry of a column and the column without its prefix (None, column)."""
+    if column.startswith(SUPPORTS):
+        bare = column[len(SUPPORTS) :]
+        return metric_spec(bare, SLEEPER), bare
+    return metric_spec(column), column
+
+
 def name(column: str) -> str:
     """What a column is, without its unit: a metric's label (``p2_kN`` -> ``P2 force``), else
     :data:`LABELS`' entry, else the column itself."""
-    spec = metric_spec(column)
-    return spec.label_of(column) if spec is not None else LABELS.get(column, column)
+    spec, bare = _metric(column)
+    return spec.label_of(bare) if spec is not None else LABELS.get(bare, bare)
 
 
 def label(column: str) -> str:
     """An axis label with its unit from a column name: ``p2_kN`` -> ``P2 force [kN]``. A train's
-    first car stands for the train (``vehicle.0.speed_kmh`` is ``vehicle.speed_kmh``)."""
-    spec = metric_spec(column)
+    first car stands for the train (``vehicle.0.speed_kmh`` is ``vehicle.speed_kmh``); a
+    ``supports.`` column is the sleeper's own (:data:`SUPPORTS`)."""
+    spec, column = _metric(column)
     if spec is not None:
         return f"{spec.label_of(column)} [{spec.unit}]" if spec.unit else spec.label_of(column)
     column = re.sub(r"^vehicle\.0\.", "vehicle.", column)
