@@ -27,7 +27,7 @@ from .design.study import Study, load_run_study
 from .engine.batch import run_models
 from .model.params import Histories
 from .reporting.report import make_report
-from .running import chunks, reliability_run, results, runner, tables
+from .running import chunks, reliability_run, results, rundir, runner, tables
 
 
 @dataclass(frozen=True)
@@ -184,13 +184,15 @@ def open_run(path: str | Path) -> Run:
     Raises
     ------
     vict_mc.RunError
-        If the folder holds no finished run.
+        If the folder holds no finished run, or holds a symbolic link
+        (:func:`vict_mc.running.rundir.check_contained`).
     """
     path = Path(path)
     if not (path / "run.json").exists():
         from .errors import RunError
 
         raise RunError(f"{path}: not a finished run folder (no run.json); run the study into it first")
+    rundir.check_contained(path)
     return Run(path)
 
 

@@ -88,7 +88,9 @@ class Report:
 
 def load_run(run_dir: Path) -> tuple[Study, pd.DataFrame]:
     """The study and instances table of a run; a part file made by other code than the run's
-    is a :class:`RunError` (:func:`vict_mc.running.rundir.check_part`), not mixed into the table."""
+    is a :class:`RunError` (:func:`vict_mc.running.rundir.check_part`), not mixed into the table,
+    and so is a run folder holding a symbolic link (:func:`vict_mc.running.rundir.check_contained`)."""
+    rundir.check_contained(Path(run_dir))  # it lists and reads the tables, and writes RUN/report
     study = load_run_study(run_dir)
     rundir.check_parts(Path(run_dir))
     df = results.read_dataset(run_dir / "instances.parquet")

@@ -32,6 +32,7 @@ def main(run_dir: Path, instance: int, histories: bool, output_every: int | None
     """Re-run ``instance`` of the run in ``run_dir``; with ``histories``, write them to
     ``RUN/rerun/instance-NNNNNN/histories.parquet``, every ``output_every``-th step (default the
     study's ``solver.output_every``). Returns 0 if the metrics are the stored ones, else 1."""
+    rundir.check_contained(run_dir)  # it reads the tables and writes under RUN/rerun
     study = load_run_study(run_dir)
     _note_other_code(run_dir)
     if not 0 <= instance < study.n_instances:

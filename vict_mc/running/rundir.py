@@ -12,6 +12,12 @@ yet and is laid out again. The marker also carries the writer's lock (``flock``)
 never write into one folder at once, and the temporary files a killed writer left
 (``.NAME.tmp-PID``) are removed by the next one.
 
+Nothing in a run folder may make a run write, list or delete anything outside it: a folder is
+often copied or shared, and a symbolic link in it (``instances.parquet`` pointing at another
+folder) would send parts there and have that folder's temporary and extra part files deleted.
+So every command that writes, clears, lists or reads a run folder first checks it
+(:func:`check_contained`) and refuses, in one line, a folder holding a symbolic link anywhere.
+
 ``run.json`` records the hash of the code that started the run (:mod:`vict_mc.running.provenance`) and
 so does every part file: a run resumes only with that code (:func:`vict_mc.running.runner.prepare`),
 and a part file made by other code is refused, by a resumed run and by ``vict-mc report``
@@ -51,7 +57,11 @@ def writing(out: Path) -> Iterator[None]:
     if another process holds it."""
     try:
         out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(out / MARKER, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise RunError(f"{out}: cannot create the run folder: {exc.strerror}") from None
+    check_contained(out)
+    try:  # O_NOFOLLOW: a marker made a link after the check is not followed either
+        fd = os.open(out / MARKER, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
     except OSError as exc:
         raise RunError(f"{out}: cannot create the run folder: {exc.strerror}") from None
     try:
@@ -66,17 +76,42 @@ def writing(out: Path) -> Iterator[None]:
         os.close(fd)
 
 
+def check_contained(out: Path) -> None:
+    """Refuse (:class:`RunError`, one line) a run folder that holds a symbolic link anywhere
+    inside it: nothing in a folder that was copied or shared may make vict-mc write, list or
+    delete files elsewhere. ``out`` itself may be a link (the folder the user named); the walk
+    follows no link, so it stays inside the folder."""
+    if not out.is_dir():
+        return
+    todo = [out]
+    while todo:
+        folder = todo.pop()
+        try:
+            entries = list(os.scandir(folder))
+        except OSError as exc:
+            raise RunError(f"{folder}: cannot list the run folder: {exc.strerror}") from None
+        for entry in entries:
+            if entry.is_symlink():
+                raise RunError(f"{entry.path}: is a symbolic link; a run folder may hold none (nothing in it may "
+                               "make vict-mc write or delete elsewhere): replace it by what it points to, or "
+                               "use another --out")  # fmt: skip
+            if entry.is_dir(follow_symlinks=False):
+                todo.append(Path(entry.path))
+
+
 def is_run(out: Path) -> bool:
     """Whether ``out`` is a run folder (complete, or with its layout interrupted)."""
     return (out / MANIFEST).exists() or (out / MARKER).exists()
 
 
 def check_writable(out: Path) -> None:
-    """Refuse a folder that holds anything but a run (call before :func:`writing`)."""
+    """Refuse a folder that holds anything but a run, or a run with a symbolic link in it
+    (:func:`check_contained`); call before :func:`writing`."""
     if out.exists() and not out.is_dir():
         raise RunError(f"{out}: exists and is not a folder; choose another --out")
     if out.is_dir() and not is_run(out) and any(out.iterdir()):
         raise RunError(f"{out}: exists and is not a vict-mc run; choose another --out")
+    check_contained(out)
 
 
 def clear(out: Path) -> None:
