@@ -528,10 +528,10 @@ def test_ctrl_c_during_start_up_prints_one_line(tmp_path, stage):
 @pytest.mark.parametrize(
     ("edit", "key", "words"),
     [
-        (("instances = 1\n", "instances = 1000000000\n"), "study.instances", "for their tables alone"),
-        (("margin_m = 3.0\n", "margin_m = 3.0\nmodes = 100000000\n"), "solver.modes", "one instance needs"),
-        (("margin_m = 3.0\n", "margin_m = 3.0\ndt = 1e-9\n"), "solver.dt", "one instance needs"),
-        (("margin_m = 3.0\n", "margin_m = 3.0\ndt = 1e-7\n"), "study.max_hours", "raise [study] max_hours"),
+        (("instances = 1\n", "instances = 1000000000\n"), "study.instances", ("for their tables alone", " GB")),
+        (("margin_m = 3.0\n", "margin_m = 3.0\nmodes = 100000000\n"), "solver.modes", ("one instance needs", " GB")),
+        (("margin_m = 3.0\n", "margin_m = 3.0\ndt = 1e-9\n"), "solver.dt", ("90,000,000 time steps", "dt 1e-09 s")),
+        (("margin_m = 3.0\n", "margin_m = 3.0\ndt = 1e-7\n"), "study.max_hours", ("raise [study] max_hours", " h on ")),
     ],
     ids=["1e9-instances", "1e8-modes", "dt-1e-9", "hours"],
 )
@@ -544,8 +544,7 @@ def test_a_study_too_large_for_this_machine_is_refused_at_once_with_its_estimate
     with pytest.raises(StudyError) as info:
         load_study(tmp_path / "big.toml")
     assert time.perf_counter() - t0 < 10  # not a hang (typically milliseconds)
-    unit = " h on " if key == "study.max_hours" else " GB"
-    assert info.value.key == key and words in info.value.message and unit in info.value.message
+    assert info.value.key == key and all(w in info.value.message for w in words), info.value.message
 
 
 def test_max_hours_lets_a_long_study_through_on_purpose(tmp_path):
@@ -566,7 +565,7 @@ def test_a_sweep_of_1e8_points_is_refused_without_expanding_it(tmp_path):
     with pytest.raises(StudyError) as info:
         load_study(tmp_path / "sweep.toml")
     assert time.perf_counter() - t0 < 10
-    assert info.value.key == "study.instances" and "100,000,000 instances" in info.value.message
+    assert info.value.key == "sweep" and "100,000,000 grid points, over the 10,000" in info.value.message
 
 
 def test_a_run_whose_chunks_do_not_fit_names_the_chunk_size_to_use(tmp_path):

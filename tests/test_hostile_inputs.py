@@ -3,7 +3,12 @@ study files that would hang, shapes of TOML that raised tracebacks, a profile th
 another file, and messages that named the wrong key. Each case is one line naming the file and
 the key (exit status 2), and nothing outside the run folder is touched."""
 
+import os
 import shutil
+import subprocess
+import sys
+import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -125,3 +130,219 @@ def test_a_run_folder_named_through_a_link_is_still_a_run_folder(finished_run, t
     shutil.copytree(run, real)
     (tmp_path / "named").symlink_to(real, target_is_directory=True)
     assert len(runner.run(load_study(path), tmp_path / "named", chunk_size=2, quiet=True)) == 4
+
+
+# ---- study files that would hang ---------------------------------------------------------------------
+
+GOOD = """\
+[study]
+name = "t"
+[vehicle]
+preset = "C62A"
+[track]
+preset = "zhai1997"
+[solver]
+margin_m = 3.0
+[[irregularity]]
+kind = "dipped_joint"
+angle_rad = 0.02
+position_m = 1.5
+"""
+HANG_GUARD_S = 30
+"""Only a guard against a hang: each of these is refused in milliseconds once imported (the
+issue's claim of under 5 s is measured, not asserted, on a shared and loaded machine)."""
+
+
+def refused(tmp_path, capsys, text: str | None = None, *args: str, study: Path | None = None) -> str:
+    """Run ``vict-mc run`` on the study ``text`` (or the file ``study``): exit status 2, one
+    line, nothing written; returns the line."""
+    if study is None:
+        study = tmp_path / "s.toml"
+        study.write_text(text)
+    out = tmp_path / "out"
+    capsys.readouterr()
+    t0 = time.perf_counter()
+    code = main(["run", str(study), "--out", str(out), "--quiet", *args])
+    assert time.perf_counter() - t0 < HANG_GUARD_S
+    err = one_error_line(capsys)
+    assert code == 2 and f"{study}: " in err and not out.exists(), err
+    return err
+
+
+def test_a_sweep_of_a_million_values_is_refused_before_it_is_parsed(tmp_path, capsys):
+    values = ", ".join(f"{60 + i * 1e-4:.4f}" for i in range(1_000_000))
+    err = refused(tmp_path, capsys, GOOD + f'[sweep]\n"vehicle.speed_kmh" = [{values}]\n')
+    assert ": file: " in err and "larger than 1 MiB" in err
+
+
+def test_a_sweep_longer_than_a_grid_may_be_is_refused_naming_its_key(tmp_path, capsys):
+    values = ", ".join(str(40 + i % 100) for i in range(20_000))  # 100 kB: parsed, never expanded
+    err = refused(tmp_path, capsys, GOOD + f'[sweep]\n"vehicle.speed_kmh" = [{values}]\n')
+    assert "sweep.vehicle.speed_kmh: 20,000 grid points, over the 10,000" in err
+
+
+def test_a_grid_of_too_many_points_is_refused_from_its_lists_lengths(tmp_path, capsys):
+    sweep = "".join(f'"{key}" = [{", ".join(str(v * (1 + i / 100)) for i in range(30))}]\n'
+                    for key, v in (("vehicle.speed_kmh", 60.0), ("track.Kp", 6.5e7), ("track.Kb", 1.8e8)))  # fmt: skip
+    assert "sweep: 27,000 grid points" in refused(tmp_path, capsys, GOOD + "[sweep]\n" + sweep)
+
+
+@pytest.mark.parametrize("speed", ["0.01", "1e-300"])
+def test_a_crawl_is_refused_naming_the_speed_in_few_words(tmp_path, capsys, speed):
+    err = refused(tmp_path, capsys, GOOD.replace('preset = "C62A"', f'preset = "C62A"\nspeed_kmh = {speed}'))
+    assert "vehicle.speed_kmh: one instance would take " in err and " time steps (" in err and len(err) < 300
+
+
+def test_a_median_crawl_of_a_wide_distribution_is_blamed_on_the_speed(tmp_path, capsys):
+    dist = '{ dist = "lognormal", mean = 80.0, cov = 1e6 }'  # its median is 8e-5 km/h
+    text = GOOD.replace('preset = "C62A"', f'preset = "C62A"\nspeed_kmh = {dist}').replace(
+        "[study]\n", "[study]\ninstances = 4\n"
+    )
+    assert "vehicle.speed_kmh: one instance would take " in refused(tmp_path, capsys, text)
+
+
+def test_a_study_path_that_is_a_device_or_a_pipe_is_refused_without_reading_it(tmp_path):
+    """In a process of its own, limited in memory and time: a regression would read /dev/zero
+    until memory runs out, or wait on the pipe for ever."""
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    probe = textwrap.dedent(f"""
+        import resource
+        resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
+        from vict_mc.design.study import StudyError, load_study
+        for path in ("/dev/zero", "/dev/urandom", {str(fifo)!r}):
+            try:
+                load_study(path)
+            except StudyError as exc:
+                print(exc)
+        """)  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    expected = [f"{p}: file: not a regular file (a device or a pipe?); expected a TOML study file"
+                for p in ("/dev/zero", "/dev/urandom", fifo)]  # fmt: skip
+    assert proc.stdout.splitlines() == expected
+
+
+# ---- shapes of TOML that raised tracebacks -------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("edit", "key", "words"),
+    [
+        (
+            ("[vehicle]\n", "[vehicle]\nspeed_kmh = " + "{a = " * 400 + "1" + "}" * 400 + "\n"),
+            "vehicle.speed_kmh",
+            "nested more than 10 levels deep",
+        ),
+        (("[vehicle]\n", "[vehicle]\nMc = " + "[" * 400 + "1" + "]" * 400 + "\n"), "vehicle.Mc", "nested more than"),
+        (("[vehicle]\n", "[vehicle]\nMc = " + "[" * 20 + "1" + "]" * 20 + "\n"), "vehicle.Mc", "nested more than"),
+        (('[study]\nname = "t"\n', "study = [1, 2]\n"), "study", "expected a [study] table, got [1, 2]"),
+        (("[study]\n", 'report = "x"\n[study]\n'), "report", "expected a [report] table"),
+        (("[study]\n", "sweep = 1\n[study]\n"), "sweep", "expected a [sweep] table"),
+        (("[study]\n", '[sweep]\n"vehicle" = [1, 2]\n[study]\n'), "sweep.vehicle", "vehicle is a table; a sweep sets"),
+        (("[study]\n", "[report]\nlimits = 1\n[study]\n"), "report.limits", "expected a table of metric"),
+        (("[solver]\n", "[histories]\nprobes_m = 1\n[solver]\n"), "histories.probes_m", "expected a list of numbers"),
+        (
+            ("[solver]\n", '[metrics]\np1_window_ms = "x"\n[solver]\n'),
+            "metrics.p1_window_ms",
+            "expected a list of numbers",
+        ),
+        (
+            ("[solver]\n", "[metrics]\np1_window_ms = [0, 1, 2]\n[solver]\n"),
+            "metrics.p1_window_ms",
+            "expected [start, end]",
+        ),
+        (('kind = "dipped_joint"', "kind = [1, 2]"), "irregularity.0.kind", "unknown kind [1, 2]; expected one of"),
+        (
+            ("[vehicle]\n", "[vehicle]\nspeed_kmh = { dist = [1, 2], low = 1.0, high = 2.0 }\n"),
+            "vehicle.speed_kmh.dist",
+            "unknown distribution",
+        ),
+    ],
+    ids=[
+        "400-tables",
+        "400-lists",
+        "20-lists",
+        "study-list",
+        "report-str",
+        "sweep-int",
+        "sweep-section",
+        "limits-int",
+        "probes-int",
+        "window-str",
+        "window-3",
+        "kind-list",
+        "dist-list",
+    ],
+)
+def test_a_shape_of_toml_that_raised_a_traceback_is_one_line_naming_the_key(tmp_path, capsys, edit, key, words):
+    assert f": {key}: {words}" in refused(tmp_path, capsys, GOOD.replace(*edit, 1))
+
+
+def test_a_set_key_of_a_thousand_parts_is_one_short_line(tmp_path, capsys):
+    err = refused(tmp_path, capsys, GOOD, "--set", ".".join(["a"] * 1000) + "=1")
+    assert "--set a.a.a" in err and "a key of 1000 parts; a study's keys have at most 10" in err and len(err) < 300
+
+
+def test_a_set_value_followed_by_more_toml_is_refused_not_dropped(tmp_path, capsys):
+    err = refused(tmp_path, capsys, GOOD, "--set", "vehicle.speed_kmh=100\n[track]\nKp = 1e8")
+    assert "--set vehicle.speed_kmh=100\\n[track]\\nKp = 1e8: expected one line" in err
+
+
+def test_a_reliability_study_without_a_random_input_says_it_needs_one(tmp_path, capsys):
+    text = GOOD + '[reliability]\n[[reliability.limit]]\nmetric = "p2_kN"\nthreshold = 300.0\n'
+    err = refused(tmp_path, capsys, text)
+    assert ": reliability: a reliability analysis needs at least one random input" in err
+
+
+def test_a_study_file_with_a_byte_order_mark_reads_as_without(tmp_path):
+    plain, marked = tmp_path / "plain.toml", tmp_path / "marked.toml"
+    plain.write_text(GOOD)
+    marked.write_bytes(b"\xef\xbb\xbf" + GOOD.encode())
+    a, b = load_study(plain), load_study(marked)
+    assert b.text == a.text == GOOD and b.resolved_toml() == a.resolved_toml()
+
+
+# ---- a profile that names another file -------------------------------------------------------------
+
+SHADOW = "rootqz:$y$j9T$secretsaltqz$hashqz:19000:0:99999:7:::\ndaemonqz:*:20228:0:99999:7:::\n"
+SECRETS = ("rootqz", "secretsaltqz", "hashqz", "daemonqz", "20228", "99999")
+
+
+@pytest.mark.parametrize("through_a_link", [False, True])
+def test_a_profile_naming_a_file_that_is_no_profile_quotes_none_of_it(tmp_path, capsys, through_a_link):
+    secret = tmp_path / "shadow"
+    secret.write_text(SHADOW)
+    named = secret
+    if through_a_link:
+        named = tmp_path / "profile.csv"
+        named.symlink_to(secret)
+    text = GOOD.replace(
+        'kind = "dipped_joint"\nangle_rad = 0.02\nposition_m = 1.5', f'kind = "profile"\nfile = "{named}"'
+    )
+    err = refused(tmp_path, capsys, text)
+    assert "irregularity.0.file: " in err and "not a profile file" in err
+    assert not [word for word in SECRETS if word in err]
+
+
+# ---- messages that named the wrong key -----------------------------------------------------------------
+
+RANDOM = GOOD.replace('preset = "C62A"', 'preset = "C62A"\nspeed_kmh = { dist = "uniform", low = 60.0, high = 100.0 }')
+
+
+@pytest.mark.parametrize(
+    ("reliability", "key", "words"),
+    [
+        ("samples_per_level = 1000000000000", "reliability.samples_per_level", "more than max_instances = 20,000"),
+        ("max_instances = 1000000000000000", "reliability.max_instances", "for their tables alone"),
+        (
+            "samples_per_level = 500000\nmax_instances = 1000000",
+            "reliability.samples_per_level",
+            "use samples_per_level <= ",
+        ),
+    ],
+    ids=["samples-1e12", "max-1e15", "levels-too-large"],
+)
+def test_a_reliability_section_too_large_is_blamed_on_its_own_key(tmp_path, capsys, reliability, key, words):
+    text = RANDOM + f'[reliability]\n{reliability}\n[[reliability.limit]]\nmetric = "p2_kN"\nthreshold = 300.0\n'
+    assert f": {key}: " in (err := refused(tmp_path, capsys, text)) and words in err

@@ -166,11 +166,11 @@ def _profile_study_error(tmp_path, content: str | bytes | None, name: str = "p.c
 @pytest.mark.parametrize(
     "content, words",
     [
-        (PASSWD, "line 2: expected 'x, z': two finite numbers [m], got 'user:x:1000:1000:A User,,,:/home/user...'"),
+        (PASSWD, "not a profile file: no line holds two numbers 'x, z' (line 2 has 4 comma-separated field(s))"),
         (None, "is a directory"),
         (b"0.0,0.0\n1.0,\x00\x01\x02\n", "a binary file"),
         (b"0.0,0.0\n1.0,\xff\xfe\n", "not UTF-8 text"),
-        ("x,z,w\n0.0,0.0,1.0\n1.0,0.0,1.0\n", "line 2: expected 'x, z'"),
+        ("x,z,w\n0.0,0.0,1.0\n1.0,0.0,1.0\n", "not a profile file: no line holds two numbers 'x, z' (line 2 has 3"),
         ("x,z\n0.0,0.0\nabc,def\n2.0,0.0\n", "line 3: expected 'x, z'"),
         ("x,z\n0.0,0.0\n1.0,nan\n", "line 3: expected 'x, z': two finite numbers"),
         ("x,z\n0.0,0.0\n", "expected >= 2 rows of x [m], z [m], found 1"),

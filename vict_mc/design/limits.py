@@ -116,6 +116,10 @@ def parse(table: Any) -> ReliabilitySpec:
     if sampler not in ("acs", "mmh"):
         raise ParameterError("reliability.sampler", f"expected 'acs' or 'mmh', got {sampler!r}")
     out["sampler"] = sampler
+    n, most = out["samples_per_level"], out["max_instances"]
+    if method == "subset" and n > most:  # its first level alone would be more
+        raise ParameterError("reliability.samples_per_level", f"{n:,} samples a level, more than max_instances = "
+                             f"{most:,} in all; lower it or raise max_instances")  # fmt: skip
     nc = out["samples_per_level"] * out["p0"]
     if abs(nc - round(nc)) > 1e-9 or round(nc) < 1:
         raise ParameterError("reliability.p0", f"samples_per_level * p0 must be a whole number >= 1, got {nc:g}")

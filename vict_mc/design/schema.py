@@ -23,7 +23,9 @@ import copy
 import dataclasses
 import difflib
 import math
+import os
 import re
+import stat
 import tomllib
 from collections.abc import Sequence
 from dataclasses import fields
@@ -134,15 +136,30 @@ def toml_ready(value):
     return value
 
 
+MAX_STUDY_BYTES = 2**20
+"""Largest study file read [bytes]: a study is a few kB (a sweep of a thousand values is some
+ten), and measured data go in profile CSV files; a larger file is more likely the wrong one,
+and 10 MB of TOML take seconds to parse before anything could be refused."""
+MAX_DEPTH = 10
+"""Deepest nesting of tables and lists in a study (and parts of a dotted key): a study's
+deepest value, a distribution of a ``[track.damaged_fastenings]`` key or a list in one, is
+five deep; far deeper nesting exhausts Python's recursion before any key could be checked."""
+
+
 def apply_overrides(raw: dict[str, Any], overrides: Sequence[str], path: Path) -> dict[str, Any]:
     """A copy of the parsed study ``raw`` with each ``"KEY=VALUE"`` of ``overrides`` set (see
-    :func:`load_study`); a malformed one raises :class:`StudyError` naming it."""
+    :func:`load_study`); a malformed one (no ``=``, more than one line, a value nested deeper
+    than :data:`MAX_DEPTH`) raises :class:`StudyError` naming it."""
     out = copy.deepcopy(raw)
     for item in overrides:
         key, sep, text = item.partition("=")
+        label = f"--set {_shown(item, 80)}"
         if not sep:
-            raise StudyError(path, f"--set {item}", "expected SECTION.KEY=VALUE, e.g. vehicle.speed_kmh=120")
-        set_value(out, key.strip(), _toml_value(text.strip()), path, f"--set {item}")
+            raise StudyError(path, label, "expected SECTION.KEY=VALUE, e.g. vehicle.speed_kmh=120")
+        if "\n" in item or "\r" in item:  # TOML would take what follows as more keys, and drop them
+            raise StudyError(path, label, "expected one line, SECTION.KEY=VALUE; give each value its own --set")
+        set_value(out, key.strip(), _toml_value(text.strip(), path, label), path, label)
+    check_depth(out, path)
     return out
 
 
@@ -150,10 +167,12 @@ def set_value(raw: dict[str, Any], key: str, value: Any, path: Path, label: str 
     """Set the dotted ``key`` (``vehicle.speed_kmh``, ``irregularity.0.angle_rad``) of the parsed
     study ``raw`` to ``value``, making tables as needed; a key that names no value raises
     :class:`StudyError` with ``label`` (default ``key``) as its key."""
-    label = label or key
+    label = label or _shown(key, 80)
     parts = key.split(".")
     if len(parts) < 2 or not all(parts):
         raise StudyError(path, label, "expected SECTION.KEY, e.g. vehicle.speed_kmh")
+    if len(parts) > MAX_DEPTH:
+        raise StudyError(path, label, f"a key of {len(parts)} parts; a study's keys have at most {MAX_DEPTH}")
     node = raw
     for i, part in enumerate(parts[:-1]):
         node = _override_step(node, part, path, label, nxt=parts[i + 1])
@@ -175,12 +194,34 @@ def _override_step(node: Any, part: str, path: Path, label: str, nxt: str) -> An
     return child
 
 
-def _toml_value(text: str) -> Any:
+def _toml_value(text: str, path: Path, label: str) -> Any:
     """``text`` read as a TOML value; a bare word that is not one is a string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise StudyError(path, label, f"a value nested deeper than the {MAX_DEPTH} levels of a study") from None
+
+
+def _shown(text: str, width: int) -> str:
+    """``text`` on one line (newlines escaped) and at most ``width`` characters."""
+    one = text.replace("\r", "\\r").replace("\n", "\\n")
+    return one if len(one) <= width else one[: width - 3] + "..."
+
+
+def check_depth(raw: dict[str, Any], path: Path) -> None:
+    """Refuse tables and lists nested deeper than :data:`MAX_DEPTH`, naming the key where they
+    start (a walk with its own stack: it cannot exhaust Python's recursion itself)."""
+    todo: list[tuple[Any, tuple[str, ...]]] = [(raw, ())]
+    while todo:
+        node, where = todo.pop()
+        if len(where) > MAX_DEPTH:
+            key = ".".join(where[: 3 if where[1].isdigit() else 2])  # [[irregularity]] entries by index
+            raise StudyError(path, _shown(key, 80), f"nested more than {MAX_DEPTH} levels deep (tables or lists in "
+                             f"one another); a study's values nest at most {MAX_DEPTH}")  # fmt: skip
+        items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+        todo.extend((value, (*where, str(k))) for k, value in items)
 
 
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
@@ -207,21 +248,73 @@ class Validated(NamedTuple):
 
 def read_study_file(path: Path) -> tuple[dict[str, Any], str]:
     """The parsed TOML of the study file at ``path`` and its text (newlines as ``read_text``
-    gives them); an unreadable, non-UTF-8, binary or malformed file raises :class:`StudyError`."""
+    gives them, a UTF-8 byte-order mark dropped); anything but a regular file of at most
+    :data:`MAX_STUDY_BYTES` (a folder, ``/dev/zero``, a pipe), a non-UTF-8, binary or malformed
+    file, or one nested deeper than :data:`MAX_DEPTH` raises :class:`StudyError`."""
     try:
-        text = path.read_bytes().decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
-    except IsADirectoryError:
-        raise StudyError(path, "file", "is a folder, expected a TOML study file") from None
-    except OSError as exc:
-        raise StudyError(path, "file", f"cannot read: {exc.strerror}") from None
+        text = _study_bytes(path).decode("utf-8-sig").replace("\r\n", "\n").replace("\r", "\n")
     except UnicodeDecodeError as exc:
         raise StudyError(path, "file", f"not UTF-8 text (byte {exc.start}); a study file is TOML in UTF-8") from None
     if "\x00" in text:
         raise StudyError(path, "file", "holds NUL characters (a binary file?); a study file is TOML in UTF-8")
     try:
-        return tomllib.loads(text), text
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(path, "toml", str(exc)) from None
+    except RecursionError:  # tomllib parses nested values recursively
+        line, key = _deepest_line(text)
+        raise StudyError(path, key, f"nested more than {MAX_DEPTH} levels deep (line {line}); a study's values "
+                         f"nest at most {MAX_DEPTH}") from None  # fmt: skip
+    check_depth(raw, path)
+    return raw, text
+
+
+def _study_bytes(path: Path) -> bytes:
+    """The bytes of a study file, checked to be a regular file of a sane size before a byte is
+    read (``/dev/zero`` or a pipe would be read forever, or wait for a writer)."""
+    try:  # without blocking: a FIFO would wait here for a writer
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise StudyError(path, "file", f"cannot read: {exc.strerror}") from None
+    too_large = (
+        f"larger than {MAX_STUDY_BYTES // 2**20} MiB; a study file is a few kB of TOML (data go in files it names)"
+    )
+    mode, problem = os.fstat(fd), None
+    if stat.S_ISDIR(mode.st_mode):
+        problem = "is a folder, expected a TOML study file"
+    elif not stat.S_ISREG(mode.st_mode):
+        problem = "not a regular file (a device or a pipe?); expected a TOML study file"
+    elif mode.st_size > MAX_STUDY_BYTES:
+        problem = f"{mode.st_size / 2**20:.1f} MiB, {too_large}"
+    if problem:
+        os.close(fd)
+        raise StudyError(path, "file", problem)
+    try:
+        with os.fdopen(fd, "rb") as f:
+            data = f.read(MAX_STUDY_BYTES + 1)
+    except OSError as exc:
+        raise StudyError(path, "file", f"cannot read: {exc.strerror}") from None
+    if len(data) > MAX_STUDY_BYTES:  # it grew since
+        raise StudyError(path, "file", too_large)
+    return data
+
+
+def _deepest_line(text: str) -> tuple[int, str]:
+    """For the message of a file too deeply nested to parse: the line with the most opening
+    brackets and its key (under its ``[table]`` header), as far as a glance can tell."""
+    table, best = "", (0, 1, "toml")
+    for number, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        header = re.fullmatch(r"\[\[?\s*([A-Za-z0-9_.\"' -]+?)\s*\]\]?", stripped)
+        if header:
+            table = header.group(1).replace('"', "").replace("'", "")
+            continue
+        opening = line.count("{") + line.count("[")
+        if opening > best[0]:
+            name = stripped.partition("=")[0].strip().strip("\"'") if "=" in stripped else ""
+            key = ".".join(k for k in (table, name) if k) or "toml"
+            best = (opening, number, _shown(key, 80))
+    return best[1], best[2]
 
 
 def validate(raw: dict[str, Any], path: Path) -> Validated:
@@ -231,6 +324,9 @@ def validate(raw: dict[str, Any], path: Path) -> Validated:
     for section in raw:
         if section not in SECTIONS:
             raise _unknown(path, section, section, SECTIONS)
+    for section in ("study", "sweep", "report"):
+        if not isinstance(raw.get(section, {}), dict):
+            raise StudyError(path, section, f"expected a [{section}] table, got {_shown(repr(raw[section]), 60)}")
     head = raw.get("study", {})
     for key in head:
         if key not in STUDY_KEYS:
@@ -258,8 +354,11 @@ def validate(raw: dict[str, Any], path: Path) -> Validated:
     sweep = raw.get("sweep", {})
     for key, values in sweep.items():
         if not isinstance(values, list) or not values:
-            raise StudyError(path, f"sweep.{key}", f"expected a non-empty list of values, got {values!r}")
+            raise StudyError(
+                path, f"sweep.{key}", f"expected a non-empty list of values, got {_shown(repr(values), 60)}"
+            )
         _check_path(base, key, path)
+    _check_grid(sweep, path)
     reliability = None
     if "reliability" in raw:
         try:
@@ -301,6 +400,8 @@ def _report_section(table: dict, path: Path) -> dict:
             raise _unknown(path, f"report.{key}", key, REPORT_KEYS)
     if table.get("figure", "sweep") not in ("sweep", "histories"):
         raise StudyError(path, "report.figure", f"expected 'sweep' or 'histories', got {table['figure']!r}")
+    if not isinstance(table.get("limits", {}), dict):
+        raise StudyError(path, "report.limits", f"expected a table of metric = [levels], got {table['limits']!r}")
     for metric, levels in table.get("limits", {}).items():
         _metric_name(metric, path, f"report.limits.{metric}")
         ok = isinstance(levels, list) and levels and all(isinstance(v, int | float) for v in levels)
@@ -327,6 +428,10 @@ def _metric_name(name: str, path: Path, key: str) -> None:
         close = difflib.get_close_matches(name, SUMMARY_METRICS, n=1, cutoff=0.5)
         hint = f"; did you mean {close[0]!r}?" if close else f"; metrics: {', '.join(SUMMARY_METRICS)}"
         raise StudyError(path, key, f"unknown metric {name!r}{hint}")
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 def _positive(value, path, key: str) -> float:
@@ -415,6 +520,8 @@ def _resolve_section(table: dict, section: str, path: Path, label: str | None = 
             continue
         if key not in valid:
             raise _unknown(path, f"{label}.{key}", key, valid)
+        if key in LIST_KEYS and not (isinstance(value, list) and all(_is_number(v) for v in value)):
+            raise StudyError(path, f"{label}.{key}", f"expected a list of numbers, got {_shown(repr(value), 60)}")
         if section == "track" and key in TRACK_TABLES:
             if not isinstance(value, dict):
                 raise StudyError(path, f"track.{key}", "expected a table")
@@ -433,7 +540,7 @@ def _resolve_irregularity(table: dict, index: int, path: Path) -> dict:
     if not isinstance(table, dict) or "kind" not in table:
         raise StudyError(path, f"{key}.kind", f"expected one of {sorted(kinds)}")
     kind = table["kind"]
-    if kind not in kinds:
+    if not isinstance(kind, str) or kind not in kinds:
         raise StudyError(path, f"{key}.kind", f"unknown kind {kind!r}; expected one of {sorted(kinds)}")
     cls = kinds[kind]
     valid = ["kind", "file"] if cls is irr.Profile else ["kind", *field_names(cls)]
@@ -455,6 +562,18 @@ def _random_flat_phase(base: dict) -> None:
             table["position_m"] = {"dist": "uniform", "low": 0.0, "high": 2 * math.pi * R}
 
 
+def _check_grid(sweep: dict[str, list], path: Path) -> None:
+    """Refuse a sweep of more than :data:`vict_mc.design.budget.MAX_POINTS` grid points from its
+    lists' lengths alone (before a point is made), naming the list that alone is too long."""
+    points = math.prod(len(values) for values in sweep.values())
+    if points <= budget.MAX_POINTS:
+        return
+    longest = max(sweep, key=lambda k: len(sweep[k]))
+    key = f"sweep.{longest}" if len(sweep[longest]) > budget.MAX_POINTS else "sweep"
+    raise StudyError(path, key, f"{budget.format_count(points)} grid points, over the {budget.MAX_POINTS:,} a sweep "
+                     "may have; to cover a range that densely make the input random (a distribution)")  # fmt: skip
+
+
 def _check_path(tree: dict, dotted: str, path: Path) -> None:
     parts = dotted.split(".")
     node: Any = tree
@@ -471,6 +590,8 @@ def _check_path(tree: dict, dotted: str, path: Path) -> None:
             node = node.get(part)
         else:
             raise StudyError(path, f"sweep.{dotted}", f"{here} is not a table")
+    if len(parts) == 1 or (isinstance(node, dict | list) and not is_distribution(node)):
+        raise StudyError(path, f"sweep.{dotted}", f"{dotted} is a table; a sweep sets values (e.g. vehicle.speed_kmh)")
 
 
 def _valid_keys(tree: dict, prefix: list[str]) -> list[str]:

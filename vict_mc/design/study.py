@@ -32,7 +32,17 @@ from ..model.params import Case
 from ..numerics.sampling import STREAM_NOISE, Distribution, ULayout, design_normals, instance_rng, noise_normals
 from . import budget, limits
 from .instances import Instance, build_case, realise, realise_profiles
-from .schema import StudyError, apply_overrides, plain, read_study_file, set_path, set_value, toml_ready, validate
+from .schema import (
+    StudyError,
+    apply_overrides,
+    check_depth,
+    plain,
+    read_study_file,
+    set_path,
+    set_value,
+    toml_ready,
+    validate,
+)
 
 __all__ = ["Instance", "Study", "StudyError", "StudySource", "load_run_study", "load_study", "parse_study"]
 
@@ -97,6 +107,7 @@ class Study:
         StudyError
             Naming the key that is wrong.
         """
+        check_depth(raw, Path(path))
         text = tomli_w.dumps(toml_ready(raw))
         return parse_study(tomllib.loads(text), Path(path), text)
 
@@ -117,6 +128,7 @@ class Study:
         raw = tomllib.loads(self.text)
         for key, value in values.items():
             set_value(raw, key, value, self.path)
+        check_depth(raw, self.path)
         shown = ", ".join(f"{k} = {v!r}" for k, v in values.items())
         text = f"# {self.path.name} with {shown}\n" + tomli_w.dumps(toml_ready(raw))
         return parse_study(tomllib.loads(text), self.path, text)
@@ -140,15 +152,26 @@ class Study:
     def n_instances(self) -> int:
         return self.n_points * self.per_point
 
-    def budget_problem(self, chunk: int | None = None, workers: int = 1) -> budget.Problem | None:
-        """Why this study cannot run on this machine (memory, or time over ``max_hours``), judged
-        from its first grid point's sizes; None if it can."""
-        first = {k: v[0] for k, v in self.sweep.items()}
+    def budget_problem(
+        self, chunk: int | None = None, workers: int = 1, every_point: bool = True
+    ) -> budget.Problem | None:
+        """Why this study cannot run on this machine (memory, steps, or time over ``max_hours``),
+        judged from every grid point's case (random inputs at their medians; building them checks
+        each point's values), or with ``every_point=False`` from the first point's alone, before
+        the sweep is expanded; None if it can."""
         chunk = chunk or self.chunk_size or budget.DEFAULT_CHUNK
-        n = self.n_instances
+        n, keys = self.n_instances, budget.Keys()
         if self.reliability is not None:  # at most max_instances per grid point, in batches of N
             n, chunk = self.reliability.max_instances * self.n_points, self.reliability.samples_per_level
-        return budget.check(self.case(first), n, self.n_points, chunk, workers, self.max_hours)
+            keys = budget.RELIABILITY_KEYS
+        first = {k: v[0] for k, v in self.sweep.items()}
+        cases = self._point_sizes if every_point else [budget.sizes(self.case(first))]
+        return budget.check(cases, n, self.n_points, chunk, workers, self.max_hours, keys=keys)
+
+    @cached_property
+    def _point_sizes(self) -> list[budget.Sizes]:
+        """The sizes of each grid point's case (each built once, which checks its values)."""
+        return [budget.sizes(self.case(point)) for point in self._points]
 
     @cached_property
     def design_table(self) -> pd.DataFrame:
@@ -348,16 +371,20 @@ def load_study(path: str | Path, overrides: Sequence[str] = ()) -> Study:
 
 def parse_study(raw: dict[str, Any], path: Path, text: str = "") -> Study:
     """The study of the parsed study file ``raw`` (read from ``path``, whose text is ``text``):
-    validated (:func:`vict_mc.design.schema.validate`), refused if too large for this machine
-    (:mod:`vict_mc.design.budget`), and every grid point's case built once to check its values."""
+    validated (:func:`vict_mc.design.schema.validate`), every grid point's case built once to
+    check its values, and refused if too large for this machine (:mod:`vict_mc.design.budget`,
+    from its first point before the sweep is expanded, then from every point)."""
     v = validate(raw, path)
     study = Study(path, v.name, v.seed, v.base, v.sweep, text, v.replicates, v.design, v.chunk_size, v.random,
                   v.report, v.max_hours, v.reliability, v.reliability_table)  # fmt: skip
-    problem = study.budget_problem()  # before the sweep is expanded: a study too large stops here
-    if problem:
-        raise StudyError(path, problem.key, problem.message)
-    for point in study.points():
-        study.case(point)
+    for every_point in (False, True):  # the first point before the sweep is expanded: a study too large stops
+        problem = study.budget_problem(every_point=every_point)  # there; then every point's case, built and checked
+        if problem:
+            raise StudyError(path, problem.key, problem.message)
+    if study.reliability is not None and study.layout(0).d + len(study.reliability.random_limits) == 0:
+        raise StudyError(path, "reliability", "a reliability analysis needs at least one random input (a "
+                         "distribution, a per-sleeper field or a random profile) or a random threshold; this study "
+                         "has none")  # fmt: skip
     return study
 
 

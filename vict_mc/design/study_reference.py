@@ -250,6 +250,12 @@ def markdown() -> str:
         'distribution table (`{ dist = "uniform", low = 60.0, high = 120.0 }`; see the '
         "[Monte-Carlo guide](../guides/monte-carlo.md)), and any key may be swept in `[sweep]`.",
         "",
+        f"A study file is a regular file of UTF-8 TOML (a byte-order mark is allowed) of at most "
+        f"{schema.MAX_STUDY_BYTES // 2**20} MiB, its tables and lists nested at most {schema.MAX_DEPTH} deep; "
+        f"one instance may take at most {budget.format_count(budget.MAX_STEPS)} time steps (a run at rest "
+        "needs a `solver.run_distance_m` of millimetres). A study outside these is refused in one line "
+        "naming the file and the key.",
+        "",
     ]
     current = None
     for key in all_keys():
@@ -290,7 +296,8 @@ SECTION_TEXT = {
     "report": "How `vict-mc report` and `vict-mc figures` present the run; it changes no number.",
     "sweep": 'A table of dotted keys to lists of values, e.g. `"vehicle.speed_kmh" = [40, 80, 120]` or '
     '`"irregularity.0.angle_rad" = [0.01, 0.02]`: the study runs every point of their cartesian '
-    "product, each with `[study] instances` replicates.",
+    f"product, each with `[study] instances` replicates; at most {budget.MAX_POINTS:,} points (a range "
+    "covered more densely is a random input, a distribution, instead).",
 }
 
 

@@ -345,8 +345,12 @@ def _read_text(path: Path) -> str:
 
 
 def _csv_rows(path: Path, text: str) -> list[tuple[int, float, float]]:
-    """(line number, x, z) of each data line; the first non-blank line may be a header."""
+    """(line number, x, z) of each data line; the first non-blank line may be a header. A line
+    that is not two numbers is quoted in the error only where others are (a profile with a
+    typo): a file with none at all is not a profile, and none of its content is shown (a study
+    run in CI must not print lines of whatever file it names into the log)."""
     rows: list[tuple[int, float, float]] = []
+    bad: tuple[int, str] | None = None
     first = True
     for number, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
@@ -354,13 +358,20 @@ def _csv_rows(path: Path, text: str) -> list[tuple[int, float, float]]:
             continue
         values = _two_numbers(line)
         if values is None:
-            if first:  # a header line
-                first = False
-                continue
-            shown = line if len(line) <= 40 else line[:37] + "..."
-            _file_error(path, f"line {number}: expected 'x, z': two finite numbers [m], got {shown!r}")
+            if not first and bad is None:
+                bad = (number, line)
+            first = False  # the first such line is a header
+            continue
         first = False
         rows.append((number, *values))
+    if bad is not None:
+        number, line = bad
+        if not rows:
+            fields = len(line.split(","))
+            _file_error(path, f"not a profile file: no line holds two numbers 'x, z' (line {number} has {fields} "
+                        "comma-separated field(s)); expected a CSV file of x [m], z [m]")  # fmt: skip
+        shown = line if len(line) <= 40 else line[:37] + "..."
+        _file_error(path, f"line {number}: expected 'x, z': two finite numbers [m], got {shown!r}")
     return rows
 
 

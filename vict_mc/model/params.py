@@ -473,7 +473,9 @@ class MetricOptions:
 
     def __post_init__(self) -> None:
         for name in ("p1_window_ms", "p2_window_ms"):
-            lo, hi = getattr(self, name)
+            window = getattr(self, name)
+            require(len(window) == 2, f"metrics.{name}", f"expected [start, end], got {list(window)}")
+            lo, hi = window
             require(
                 lo < hi,
                 f"metrics.{name}",

@@ -71,7 +71,7 @@ class Distribution:
     def from_table(cls, table: dict, key: str) -> Distribution:
         """Validate a study table; errors name ``key`` (``vehicle.speed_kmh.std``)."""
         kind = table.get("dist")
-        if kind not in _PARAMS:
+        if not isinstance(kind, str) or kind not in _PARAMS:
             close = difflib.get_close_matches(str(kind), list(_PARAMS), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ParameterError(f"{key}.dist", f"unknown distribution {kind!r}{hint}; known: {sorted(_PARAMS)}")

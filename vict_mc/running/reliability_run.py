@@ -65,10 +65,13 @@ def run(study: Study, out: Path, *, threads: int | None = None, quiet: bool = Fa
     spec = study.reliability
     if spec is None:
         raise StudyError(study.path, "reliability", "the study has no [reliability] section")
+    workers = runner.default_build_workers() if build_workers is None else build_workers
+    problem = study.budget_problem(None, 0 if dask else workers)
+    if problem:
+        raise StudyError(study.path, problem.key, problem.message)
     chunks.check(study)
     out = Path(out)
     rundir.check_writable(out)
-    workers = runner.default_build_workers() if build_workers is None else build_workers
     with _evaluator(dask, study, threads, workers, quiet) as evaluate, rundir.writing(out):  # connected first
         chunks.prepare(out, study, spec.samples_per_level, restart)
         threads = runtime.init(threads) if isinstance(evaluate, runner.BuildPool) else threads or 1
