@@ -34,3 +34,66 @@ def check_against_reference(case, model, raw, ref) -> None:
     pr = impact_forces(ref.force[0], model.dt, t_ref, case.metrics, P0)
     np.testing.assert_allclose(pe, pr, rtol=0.01)
     assert pe[0] > 1.3 * P0  # a real impact, not a trivial agreement
+
+
+class Terminal:
+    """A command run as a user runs it from a terminal: in a session of its own whose
+    controlling terminal is a pseudo-terminal, so that Ctrl-C typed into it (:meth:`ctrl_c`)
+    reaches its whole foreground process group, as a shell's does, every process the command
+    started included; SIGINT at its default, since a test run in the background (``cmd &``)
+    passes it on ignored. Everything the session's processes print, also after the command has
+    exited (a process it left behind), is collected until the last of them has closed the
+    terminal (:meth:`wait`)."""
+
+    def __init__(self, args: list[str], cwd, env: dict | None = None):
+        import os
+        import subprocess
+        import threading
+
+        master, slave = os.openpty()
+        self.proc = subprocess.Popen(args, stdin=slave, stdout=slave, stderr=slave, cwd=cwd, env=env,
+                                     start_new_session=True, preexec_fn=_terminal_child)  # fmt: skip
+        os.close(slave)
+        self.master, self.chunks = master, []
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        import os
+
+        while True:
+            try:
+                data = os.read(self.master, 65536)
+            except OSError:  # EIO: every process has closed the terminal
+                return
+            if not data:
+                return
+            self.chunks.append(data)
+
+    def ctrl_c(self) -> None:
+        """Type Ctrl-C: the terminal sends SIGINT to its foreground process group."""
+        import os
+
+        os.write(self.master, b"\x03")
+
+    def wait(self, timeout: float) -> tuple[int, str]:
+        """The command's exit status and everything printed on the terminal (lines without
+        carriage returns), once the command and every process holding the terminal are gone."""
+        import os
+
+        code = self.proc.wait(timeout)
+        self.reader.join(timeout)
+        os.close(self.master)
+        text = b"".join(self.chunks).decode(errors="replace").replace("\r\n", "\n")
+        return code, "\n".join(line.rsplit("\r", 1)[-1] for line in text.split("\n"))
+
+
+def _terminal_child() -> None:
+    """In the child, after setsid: take the pseudo-terminal (its stdin) as the session's
+    controlling terminal, and Ctrl-C at its default."""
+    import fcntl
+    import signal
+    import termios
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    fcntl.ioctl(0, termios.TIOCSCTTY, 0)

@@ -22,6 +22,8 @@ import pytest
 
 pytest.importorskip("distributed")
 
+from helpers import Terminal
+from test_faults import tagged
 from test_montecarlo import study_file, table
 
 import vict_mc
@@ -111,6 +113,59 @@ def test_worker_killed_mid_chunk(reference, tmp_path, monkeypatch):
     b = table(out)
     assert list(b["instance"]) == list(range(N))  # each instance exactly once
     pd.testing.assert_frame_equal(table(local), b)
+
+
+# ---- a local cluster's run in a terminal: Ctrl-C, and a worker killed ------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+needs_a_terminal = pytest.mark.skipif(sys.platform != "linux", reason="a pseudo-terminal as controlling terminal")
+
+
+def in_a_terminal(path: Path, out: Path, tag: str, env: dict) -> Terminal:
+    """``vict-mc run`` of ``path`` on a local cluster of two workers, typed into a terminal."""
+    args = [sys.executable, "-m", "vict_mc", "run", str(path), "--out", str(out), "--chunk-size", "3", "--quiet",
+            "--dask", "local:2", "--no-dashboard"]  # fmt: skip
+    return Terminal(args, cwd=ROOT, env=os.environ | env | {"VICT_MC_TEST_TAG": tag})
+
+
+def said_nothing_else(text: str) -> None:
+    """No traceback, warning or leaked-semaphore notice of any process of the run's session."""
+    assert not [word for word in ("Traceback", "Warning", "leaked", "Error") if word in text], text
+
+
+@pytest.mark.slow
+@needs_a_terminal
+def test_ctrl_c_typed_into_a_local_cluster_run_stops_it_and_its_workers_in_one_line(reference, tmp_path):
+    """Ctrl-C reaches the run and every process of its cluster at once, as in a shell: one line
+    and status 130, no word of the workers', no process left; the run then resumes to the
+    in-process tables."""
+    path, local = reference
+    out, marker, tag = tmp_path / "dask", tmp_path / "stalled.pid", f"{os.getpid()}-{time.time_ns()}"
+    term = in_a_terminal(path, out, tag, {STALL_ENV: f"3:{marker}:120"})  # the run cannot end before Ctrl-C
+    wait_for(lambda: marker_pid(marker) is not None and results.part_files(out / "instances.parquet"), timeout=300)
+    term.ctrl_c()
+    code, text = term.wait(120)
+    lines = [line.removeprefix("^C") for line in text.splitlines() if line.strip()]  # the terminal echoes ^C
+    assert code == 130 and lines and lines[-1].startswith("vict-mc: interrupted"), text
+    said_nothing_else(text)
+    wait_for(lambda: not tagged(tag), timeout=30)
+    runner.run(load_study(path), out, chunk_size=3, quiet=True)
+    pd.testing.assert_frame_equal(table(local), table(out))
+
+
+@pytest.mark.slow
+@needs_a_terminal
+def test_a_worker_killed_mid_chunk_of_a_run_in_a_terminal_is_replaced_without_a_word(reference, tmp_path):
+    path, local = reference
+    out, marker, tag = tmp_path / "dask", tmp_path / "stalled.pid", f"{os.getpid()}-{time.time_ns()}"
+    term = in_a_terminal(path, out, tag, {STALL_ENV: f"1:{marker}:120"})
+    wait_for(lambda: marker_pid(marker) is not None, timeout=300)
+    os.kill(marker_pid(marker), signal.SIGKILL)
+    code, text = term.wait(300)
+    assert code == 0, text
+    said_nothing_else(text)
+    wait_for(lambda: not tagged(tag), timeout=30)
+    pd.testing.assert_frame_equal(table(local), table(out))
 
 
 def free_port() -> int:

@@ -344,15 +344,17 @@ def tagged(tag: str) -> set[int]:
 
 
 @pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs Linux's /proc")
-def test_a_sigkilled_run_leaves_no_build_process_or_resource_tracker_behind(tmp_path):
+def test_a_sigkilled_run_leaves_no_process_behind_and_no_word_on_its_terminal(tmp_path):
     """The run stops itself after chunk 0 (SIGSTOP, its build process busy with the next chunks),
-    then is SIGKILLed: every process it started exits within seconds."""
+    then is SIGKILLed: every process it started exits within seconds, and none of them prints
+    anything (multiprocessing's resource tracker printed "There appear to be 5 leaked semaphore
+    objects" as it unlinked the build pool's queues' semaphores: vict_mc.running.processes)."""
     tag = f"{os.getpid()}-{time.time_ns()}"
     env = {faults.KILL_ENV: "chunk:0", faults.SIGNAL_ENV: "SIGSTOP", "VICT_MC_TEST_TAG": tag}
     args = ["run", str(small_study(tmp_path, n=8)), "--out", str(tmp_path / "out"), "--chunk-size", "2",
             "--build-workers", "1", "--quiet"]  # fmt: skip
     run = subprocess.Popen([sys.executable, "-m", "vict_mc", *args], cwd=ROOT, env={**os.environ, **env},
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
         deadline = time.time() + 120
         while Path(f"/proc/{run.pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "T":  # stopped
@@ -362,11 +364,30 @@ def test_a_sigkilled_run_leaves_no_build_process_or_resource_tracker_behind(tmp_
         assert children  # its build process (and multiprocessing's resource tracker)
     finally:
         run.kill()
-        run.wait()
+    _, err = run.communicate(timeout=60)  # to the end: every process holding its stderr has exited
+    assert "leaked" not in err and "Traceback" not in err, err
     deadline = time.time() + 30
     while tagged(tag) & children and time.time() < deadline:
         time.sleep(0.1)
     assert not tagged(tag) & children
+
+
+@pytest.mark.skipif(not Path("/dev/shm").is_dir(), reason="POSIX semaphores under /dev/shm (Linux)")
+def test_the_semaphores_of_a_sigkilled_process_are_unlinked_without_a_word():
+    """What the run's processes share by name is still removed when it is SIGKILLed (by the
+    resource tracker that vict_mc.running.processes starts quiet), and nothing is printed."""
+    probe = textwrap.dedent("""
+        import os, signal
+        from vict_mc.running.processes import spawn_context
+        ctx = spawn_context()
+        locks = [ctx.Lock(), ctx.BoundedSemaphore(2), ctx.Lock()]
+        print(" ".join(lock._semlock.name for lock in locks), flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+        """)  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    names = proc.stdout.split()
+    assert proc.returncode == -signal.SIGKILL and len(names) == 3 and proc.stderr == "", proc.stderr
+    assert not [n for n in names if Path(f"/dev/shm/sem.{n.lstrip('/')}").exists()]
 
 
 # ---- disks that refuse ---------------------------------------------------------------------------

@@ -59,7 +59,7 @@ import pandas as pd
 from ..design.study import Study, StudySource
 from ..engine import runtime
 from ..errors import RunError
-from . import chunks, provenance
+from . import chunks, processes, provenance
 
 if TYPE_CHECKING:
     from distributed import Client, WorkerPlugin
@@ -141,7 +141,8 @@ def _client(options: Options) -> Iterator[Client]:
 
     address, n = options.address, local_workers(options.address)
     if n is not None:
-        with warnings.catch_warnings():
+        processes.spawn_context()  # the resource tracker, quiet, before the nannies make their queues
+        with warnings.catch_warnings(), processes.sigint_held():  # Ctrl-C is the client's alone
             if not options.verbose:  # "port 8787 is already in use": another one is taken, and printed
                 warnings.simplefilter("ignore")
             local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",

@@ -12,11 +12,8 @@ more with full-rate histories; ``vict-mc validate`` prints it).
 
 from __future__ import annotations
 
-import contextlib
 import itertools
-import multiprocessing
 import os
-import signal
 import sys
 import threading
 import time
@@ -36,7 +33,7 @@ from ..engine.batch import memory_per_instance, run_models
 from ..errors import RunError
 from ..faults import kill_point
 from ..model.assembly import Model
-from . import distributed, results, rundir
+from . import distributed, processes, results, rundir
 from .chunks import (
     Built,
     build,
@@ -149,19 +146,25 @@ def _exit_with(parent: int) -> None:
     threading.Thread(target=watch, daemon=True, name="vict-mc-parent-watch").start()
 
 
-@contextlib.contextmanager
-def _sigint_ignored():
-    """Ctrl-C ignored while build processes start: they inherit that, so an interrupt reaches
-    this process alone, which stops the run cleanly (the processes finish their chunk and exit,
-    with no traceback of theirs). Python keeps an inherited SIG_IGN for SIGINT."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
+def _started_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` build processes, every one of them started now, with Ctrl-C held
+    off (:func:`vict_mc.running.processes.sigint_held`): an interrupt reaches this process alone,
+    which stops the run cleanly (the processes finish their chunk and exit, with no traceback
+    of theirs).
+
+    A pool starts a process at a submit that finds none idle, up to ``workers`` (and none
+    after: one that dies breaks the pool), so ``workers`` submits in a row start them all.
+    Ctrl-C used to be ignored (SIG_IGN) around every submit instead, which lost one that came
+    as the next chunk was queued, in a window of 10-30 ms right after each part file is written
+    (a test that pressed it as the first part appeared saw the run end with status 0 in two of
+    five tries on a loaded machine)."""
+    context = processes.spawn_context()
+    with processes.sigint_held():
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_exit_with,
+                                   initargs=(os.getpid(),))  # fmt: skip
+        for _ in range(workers):
+            pool.submit(int)  # a task of nothing: its submit starts a process
+    return pool
 
 
 def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
@@ -180,19 +183,16 @@ def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
             yield c, idx, build_chunk(study, idx)
         return
     workers = min(workers, len(items) - 1)
-    ctx = multiprocessing.get_context("spawn")  # not fork: this process runs Taichi's threads
     source = StudySource.of(study)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_exit_with, initargs=(os.getpid(),))
+    pool = _started_pool(workers)
     try:
-        with _sigint_ignored():  # the processes start on the first submits
-            pending = deque(pool.submit(_build_remote, source, idx) for _, idx in items[1 : 1 + workers])
+        pending = deque(pool.submit(_build_remote, source, idx) for _, idx in items[1 : 1 + workers])
         c, idx = items[0]
         yield c, idx, build_chunk(study, idx)
         for k in range(1, len(items)):
             built = pending.popleft().result()
             if k + workers < len(items):
-                with _sigint_ignored():  # a process replaced after one died starts here too
-                    pending.append(pool.submit(_build_remote, source, items[k + workers][1]))
+                pending.append(pool.submit(_build_remote, source, items[k + workers][1]))
             yield items[k][0], items[k][1], built
     finally:  # interrupted or failed: drop the queued chunks instead of waiting for them
         pool.shutdown(wait=True, cancel_futures=True)
@@ -210,9 +210,7 @@ class BuildPool:
 
     def __enter__(self) -> BuildPool:
         if self.workers > 0:
-            ctx = multiprocessing.get_context("spawn")  # not fork: this process runs Taichi's threads
-            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=_exit_with,
-                                            initargs=(os.getpid(),))  # fmt: skip
+            self.pool = _started_pool(self.workers)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -223,9 +221,8 @@ class BuildPool:
         """The instances at the rows of ``u``, numbered by row; shares of the rows are built in
         the processes while this one builds the first."""
         shares = np.array_split(np.arange(len(u)), 1 + (self.workers if self.pool is not None else 0))
-        with _sigint_ignored():
-            futures = [self.pool.submit(_build_at_remote, self.source, int(rows[0]), u[rows], point)
-                       for rows in shares[1:] if len(rows)]  # fmt: skip
+        futures = [self.pool.submit(_build_at_remote, self.source, int(rows[0]), u[rows], point)
+                   for rows in shares[1:] if len(rows)]  # fmt: skip
         here = [build_at(self.study, int(k), u[k], point) for k in shares[0]]
         return here + [b for f in futures for b in f.result()]
 
