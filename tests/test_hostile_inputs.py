@@ -190,7 +190,8 @@ def test_a_grid_of_too_many_points_is_refused_from_its_lists_lengths(tmp_path, c
 @pytest.mark.parametrize("speed", ["0.01", "1e-300"])
 def test_a_crawl_is_refused_naming_the_speed_in_few_words(tmp_path, capsys, speed):
     err = refused(tmp_path, capsys, GOOD.replace('preset = "C62A"', f'preset = "C62A"\nspeed_kmh = {speed}'))
-    assert "vehicle.speed_kmh: one instance would take " in err and " time steps (" in err and len(err) < 300
+    message = err.split(": vehicle.speed_kmh: ", 1)[1]  # the count is compact: no 640-digit number
+    assert message.startswith("one instance would take ") and " time steps (" in message and len(message) < 220
 
 
 def test_a_median_crawl_of_a_wide_distribution_is_blamed_on_the_speed(tmp_path, capsys):
@@ -281,7 +282,8 @@ def test_a_shape_of_toml_that_raised_a_traceback_is_one_line_naming_the_key(tmp_
 
 def test_a_set_key_of_a_thousand_parts_is_one_short_line(tmp_path, capsys):
     err = refused(tmp_path, capsys, GOOD, "--set", ".".join(["a"] * 1000) + "=1")
-    assert "--set a.a.a" in err and "a key of 1000 parts; a study's keys have at most 10" in err and len(err) < 300
+    assert "--set a.a.a" in err and "a key of 1000 parts; a study's keys have at most 10" in err
+    assert len(err.split(".toml: ", 1)[1]) < 200
 
 
 def test_a_set_value_followed_by_more_toml_is_refused_not_dropped(tmp_path, capsys):

@@ -377,8 +377,8 @@ def parse_study(raw: dict[str, Any], path: Path, text: str = "") -> Study:
     v = validate(raw, path)
     study = Study(path, v.name, v.seed, v.base, v.sweep, text, v.replicates, v.design, v.chunk_size, v.random,
                   v.report, v.max_hours, v.reliability, v.reliability_table)  # fmt: skip
-    for every_point in (False, True):  # the first point before the sweep is expanded: a study too large stops
-        problem = study.budget_problem(every_point=every_point)  # there; then every point's case, built and checked
+    for every_point in (False, True):  # the first point's alone before the sweep is expanded, then every point's
+        problem = study.budget_problem(every_point=every_point)
         if problem:
             raise StudyError(path, problem.key, problem.message)
     if study.reliability is not None and study.layout(0).d + len(study.reliability.random_limits) == 0:

@@ -141,7 +141,7 @@ def _client(options: Options) -> Iterator[Client]:
 
     address, n = options.address, local_workers(options.address)
     if n is not None:
-        processes.spawn_context()  # the resource tracker, quiet, before the nannies make their queues
+        processes.start_resource_tracker()  # quiet, before the nannies make their queues
         with warnings.catch_warnings(), processes.sigint_held():  # Ctrl-C is the client's alone
             if not options.verbose:  # "port 8787 is already in use": another one is taken, and printed
                 warnings.simplefilter("ignore")

@@ -10,9 +10,9 @@ queue's two locks); a ``local:2`` cluster twelve (two queues of three in each of
 nannies). A run that ends, or stops on an error or Ctrl-C, releases them itself. A run that is
 SIGKILLed cannot: the tracker, outliving it by the second or so its children take to exit,
 then unlinks them, as it should, and prints "There appear to be 5 leaked semaphore objects to
-clean up at shutdown" onto the terminal the run was started from, after the shell's prompt. So
-:func:`spawn_context` starts the tracker with its warnings off (its cleanup stays), before any
-of those semaphores exists.
+clean up at shutdown" onto the terminal the run was started from, after the shell's prompt.
+So :func:`start_resource_tracker` starts the tracker with its warnings off (its cleanup
+stays), before any of those semaphores exists.
 
 Ctrl-C typed into the terminal reaches the terminal's whole process group: the run's process
 and every process it started. Only the run's should take it (it stops the run cleanly, and
@@ -39,11 +39,17 @@ every other filter the user set, and affects the tracker's own warnings only."""
 
 
 def spawn_context() -> SpawnContext:
-    """The start method of the run's processes, with multiprocessing's resource tracker running
-    and quiet (see the module docstring). A tracker this process started before (through other
-    code) is kept as it is."""
+    """The start method of the run's processes, the resource tracker started first
+    (:func:`start_resource_tracker`)."""
+    start_resource_tracker()
+    return multiprocessing.get_context("spawn")
+
+
+def start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker, quiet (see the module docstring), unless it
+    runs already (a tracker this process started before, through other code, is kept as it is)."""
     if os.name != "posix":  # no named semaphores, no tracker
-        return multiprocessing.get_context("spawn")
+        return
     before = os.environ.get("PYTHONWARNINGS")
     os.environ["PYTHONWARNINGS"] = f"{before},{QUIET_TRACKER}" if before else QUIET_TRACKER
     try:  # the tracker reads its filters from its environment when it starts, and only then
@@ -53,7 +59,6 @@ def spawn_context() -> SpawnContext:
             del os.environ["PYTHONWARNINGS"]
         else:
             os.environ["PYTHONWARNINGS"] = before
-    return multiprocessing.get_context("spawn")
 
 
 @contextlib.contextmanager
@@ -61,7 +66,7 @@ def sigint_held() -> Iterator[None]:
     """SIGINT blocked in this thread for the block: the processes and threads it starts inherit
     that and never take Ctrl-C; one that comes meanwhile is delivered to this process when the
     block ends (or to another of its threads at once), never lost. Start the resource tracker
-    first (:func:`spawn_context`): starting it unblocks SIGINT in the thread that does."""
+    first (:func:`start_resource_tracker`): starting it unblocks SIGINT in the thread that does."""
     if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
         yield
         return
