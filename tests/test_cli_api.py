@@ -16,8 +16,9 @@ def test_validate_prints_the_apis_description_of_a_reliability_study(tmp_path, c
     printed = [line for line in capsys.readouterr().out.splitlines() if not line.startswith("[Taichi]")]
     lines = api.describe(load_study(path))
     assert printed == [f"study 'rel' ({path}): valid", *(f"  {line}" for line in lines)]
-    assert lines[-1] == api.describe_reliability(load_study(path))
-    assert lines[-1].startswith("reliability: subset (N = 40 a level, p0 = 0.1), failure when p2_kN > 200.0; u of ")
+    facts = api.describe_reliability(load_study(path))
+    assert lines[-len(facts) :] == facts
+    assert facts[0].startswith("reliability: subset (N = 40 a level, p0 = 0.1), failure when p2_kN > 200.0; u of ")
 
 
 def test_a_chunk_size_for_a_reliability_study_is_refused_by_the_api_for_the_cli_too(tmp_path, capsys):

@@ -32,7 +32,7 @@ from .errors import RunError
 from .model.assembly import Model
 from .model.params import Histories
 from .reporting.report import make_report
-from .running import chunks, reliability_run, results, runner, tables
+from .running import chunks, reliability_run, results, rundir, runner, tables
 
 if TYPE_CHECKING:
     from .running.model_function import ModelFunction
@@ -199,21 +199,20 @@ def describe(study: Study, chunk_size: int | None = None) -> list[str]:
         f"{first.n_steps} steps",
     ]
     if study.reliability is not None:
-        return [*lines, describe_reliability(study)]
+        return [*lines, *describe_reliability(study)]
     workers = est["build_workers"]
     return [*lines, f"about {est['instance_steps']:,} instance-steps, estimated {est['estimated_s']:.0f} s on this "
             f"machine (kernel {est['kernel_s']:.0f} s; building {est['build_s']:.0f} s of core time in {workers} "
             f"process{'es' if workers > 1 else ''} beside it)"]  # fmt: skip
 
 
-def describe_reliability(study: Study) -> str:
-    """One line on a study's reliability analysis: its method and settings, its limit states,
-    the dimension of its u-space and its budget."""
-    r = study.reliability
-    how = f"N = {r.samples_per_level} a level, p0 = {r.p0}" if r.method == "subset" else f"target CoV {r.target_cov}"
-    limits = ", ".join(f"{lim.metric} > {lim.threshold}" for lim in r.limits)
-    return (f"reliability: {r.method} ({how}), failure when {limits}; u of {study.layout(0).d} coordinates; "
-            f"at most {r.max_instances:,} instances a grid point")  # fmt: skip
+def describe_reliability(study: Study) -> list[str]:
+    """A study's reliability analysis, one fact a line: its method and settings, its limit
+    states and their scopes, its site and pass inputs, its u-space and its budget
+    (:func:`vict_mc.design.limits.facts`)."""
+    from .design import limits
+
+    return limits.facts(study.reliability, study.layout(0))
 
 
 def model_function(
@@ -350,11 +349,13 @@ def open_run(path: str | Path) -> Run:
     Raises
     ------
     vict_mc.RunError
-        If the folder holds no finished run.
+        If the folder holds no finished run, or holds a symbolic link
+        (:func:`vict_mc.running.rundir.check_contained`).
     """
     path = Path(path)
     if not (path / "run.json").exists():
         raise RunError(f"{path}: not a finished run folder (no run.json); run the study into it first")
+    rundir.check_contained(path)
     return Run(path)
 
 

@@ -144,10 +144,10 @@ def _run(args) -> int:
                      restart=args.restart, dask=_dask_options(args), build_workers=args.build_workers)  # fmt: skip
     took = time.perf_counter() - t0
     if study.reliability is not None:
-        from .running.reliability_run import RESULT
+        from .running.reliability_run import RESULT, instances
 
         estimates = api.open_run(out).reliability
-        n = sum(e["evaluations"] for e in estimates)
+        n = sum(instances(e) for e in estimates)
         print(
             f"{study.name}: {len(estimates)} reliability analysis(es), {n} instances in {took:.1f} s -> {out}/{RESULT}"
         )

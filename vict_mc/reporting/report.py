@@ -88,7 +88,9 @@ class Report:
 
 def load_run(run_dir: Path) -> tuple[Study, pd.DataFrame]:
     """The study and instances table of a run; a part file made by other code than the run's
-    is a :class:`RunError` (:func:`vict_mc.running.rundir.check_part`), not mixed into the table."""
+    is a :class:`RunError` (:func:`vict_mc.running.rundir.check_part`), not mixed into the table,
+    and so is a run folder holding a symbolic link (:func:`vict_mc.running.rundir.check_contained`)."""
+    rundir.check_contained(Path(run_dir))  # it lists and reads the tables, and writes RUN/report
     study = load_run_study(run_dir)
     rundir.check_parts(Path(run_dir))
     df = results.read_dataset(run_dir / "instances.parquet")
@@ -135,7 +137,7 @@ def make_report(run_dir: Path, out: Path | None = None, progress: Callable[[str]
 
 
 def _reliability_report(rep: Report, study: Study, estimates: list[dict]) -> Path:
-    n = sum(e["evaluations"] for e in estimates)
+    n = sum(reliability_run.instances(e) for e in estimates)
     rep.add(f"Report: {study.name}", f"Reliability analysis, {len(estimates)} grid point(s), {n} instances, "
             f"seed {study.seed}; estimates also in `reliability.json` of the run.")  # fmt: skip
     _random_inputs(rep, study)
@@ -244,14 +246,18 @@ def _sleeper_profile(rep: Report, df: pd.DataFrame, study: Study, supports: pd.D
 def _random_inputs(rep: Report, study: Study) -> None:
     """A section listing every random input with its distribution, in the order of u's blocks."""
     rows = []
-    for name, size in study.layout(0).blocks:
-        rows.append({"input": name, "u_coordinates": size, "distribution": _distribution_text(study, name)})
+    layout = study.layout(0)
+    for name, size in layout.blocks:
+        rows.append({"input": name, "scope": layout.scope(name), "u_coordinates": size,
+                     "distribution": _distribution_text(study, name)})  # fmt: skip
     if not rows:
         rep.add("Random inputs", "None: every instance of a grid point is the same.")
         return
-    rep.add("Random inputs", "Every random input, with its distribution as the study gives it, and how many "
-            "standard-normal coordinates of u it takes (per-sleeper fields and selections: one a sleeper slot; "
-            "random profiles: two a wave).\n\n" + rep.table(pd.DataFrame(rows), "random_inputs"))  # fmt: skip
+    rep.add("Random inputs", "Every random input, with its scope (`site`: fixed over a site's life, met alike by "
+            "every pass over it; `pass`: drawn anew at each vehicle pass), its distribution as the study gives it, "
+            "and how many standard-normal coordinates of u it takes (per-sleeper fields and selections: one a "
+            "sleeper slot; random profiles: two a wave).\n\n"
+            + rep.table(pd.DataFrame(rows), "random_inputs"))  # fmt: skip
 
 
 def _distribution_text(study: Study, name: str) -> str:
