@@ -8,7 +8,7 @@ import pytest
 from vict_mc.engine import layout as L
 from vict_mc.engine import metrics
 from vict_mc.engine.batch import run_models
-from vict_mc.model.assembly import assemble
+from vict_mc.model.assembly import assemble, layout
 from vict_mc.model.irregularity import DippedJoint
 from vict_mc.model.params import Case, ParameterError, Solver, track_preset, vehicle_preset
 from vict_mc.model.reference import simulate_reference, static_state_reference
@@ -119,9 +119,35 @@ def test_run_distance_and_rail_follow_from_the_train():
         len(off) == 12 and off[4] == pytest.approx(veh.length + 2.0) and off[8] == pytest.approx(2 * veh.length + 5.0)
     )
     np.testing.assert_allclose(m.x_w0, m.x_w0[-1] + off[-1] - off)
-    assert m.x_w0[-1] == pytest.approx(case.solver.margin_m)
+    spacing = case.track.spacing_m
+    assert case.solver.margin_m <= m.x_w0[-1] < case.solver.margin_m + spacing
+    assert np.min(np.abs(m.supports.x - m.x_w0[0])) < 1e-9  # the origin: a sleeper
     assert m.n_steps * m.dt * m.v == pytest.approx(1.0 + case.solver.after_defect_m + off[8], abs=m.v * m.dt)
     assert m.supports.length >= m.x_w0[0] + m.n_steps * m.dt * m.v
+
+
+def test_a_defect_lies_at_the_same_point_of_its_sleeper_bay_whatever_the_train_and_margin():
+    """Track coordinates: the joint's place among the sleepers is the same for one car, a
+    two-car train and another margin (the origin is a sleeper, whole bays from the rail's first)."""
+    veh = vehicle_preset("C62A")
+    cases = (_train(veh), _train(veh, veh, gaps=(3.0,)), _train(veh, veh, gaps=(20.0,), margin_m=4.3))
+    where = []
+    for case in cases:
+        sup, x_w0, _ = layout(case)
+        joint = x_w0[0] + case.irregularities[0].position_m
+        where.append(joint - sup.x[sup.x < joint][-1])  # from the sleeper before it
+    np.testing.assert_allclose(where, where[0], atol=1e-9)
+
+
+@pytest.mark.slow
+def test_a_second_car_three_metres_behind_leaves_wheel_1s_p1_within_0_3_percent():
+    """Issue 28.1's acceptance: one car and a two-car train (gap 3 m) over the same joint."""
+    veh = vehicle_preset("C62A")
+    rows = []
+    for case in (_train(veh, output_every=10), _train(veh, veh, gaps=(3.0,), output_every=10)):
+        rows.append(metrics.instance_metrics(run_models([assemble(case)])[0]))
+    assert rows[0]["p1_w1_kN"] == pytest.approx(rows[1]["p1_w1_kN"], rel=3e-3)
+    assert rows[0]["p2_w1_kN"] == pytest.approx(rows[1]["p2_w1_kN"], rel=3e-3)
 
 
 def test_car_spacing_from_length_over_couplers():

@@ -17,7 +17,7 @@ def _case(irr):
     return Case(
         vehicle_preset("C62A", speed_kmh=80.0),
         track_preset("zhai1997"),
-        solver=Solver(margin_m=4.4, modes=40, output_every=1, run_distance_m=2.5),
+        solver=Solver(margin_m=4.2, modes=40, output_every=1, run_distance_m=2.5),  # 40 sleepers
         irregularities=(irr,),
     )
 

@@ -50,7 +50,7 @@ def test_the_sleeper_rows_and_their_start_values_are_the_sleeper_metrics_of_the_
 def test_the_columns_are_the_tables_with_each_wheels_wheel_by_wheel():
     cols = mt.metric_columns(8)
     assert cols[: cols.index("p1_w1_kN")] == ("p1_kN", "p2_kN", "p1_time_ms", "p2_time_ms", "impact_wheel",
-                                               "impact_passages", "p1_max_kN", "p2_max_kN")  # fmt: skip
+                                               "impact_passages", "p1_landing", "p1_max_kN", "p2_max_kN")  # fmt: skip
     i = cols.index("p1_w1_kN")
     assert cols[i : i + 16] == mt.wheel_columns(8) and cols[i + 3] == "p2_w2_kN"
     assert mt.metric_columns(4) == metrics.METRIC_COLUMNS

@@ -13,6 +13,7 @@ function under test. Every bound below is derived in the test that uses it.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -22,9 +23,11 @@ from scipy import integrate, optimize, signal
 
 from vict_mc.engine.metrics import (
     CONTACT_LOSS_LIMIT_MS,
+    LANDING_LEAD_MS,
     WARN_CONTACT_LOST,
     WARN_NOT_REACHED,
     WARN_P1_AT_EDGE,
+    WARN_P1_LANDING,
     WARN_P2_NOT_RECORDED,
     WARNING_REASONS,
     contact_losses,
@@ -35,8 +38,10 @@ from vict_mc.engine.metrics import (
     instance_metrics,
     instance_status,
     instance_warnings,
+    landing_flight,
     lowpass_zero_phase,
     p1_edge,
+    passage_impacts,
     summarise_impacts,
 )
 from vict_mc.model.irregularity import Corrugation, DippedJoint, StepJoint, WheelFlat
@@ -664,7 +669,9 @@ def impact_runs():
     heavy = dataclasses.replace(heavy, vehicle=dataclasses.replace(heavy.vehicle, Mw=3000.0))
     step = make_case(80.0, irregularities=[StepJoint(1e-3, 1.0)])
     flat = make_case(
-        80.0, irregularities=[WheelFlat(0.05, position_m=0.5)], solver=Solver(margin_m=3.0, run_distance_m=6.5)
+        80.0,
+        irregularities=[WheelFlat(0.05, position_m=0.5, passages=3)],
+        solver=Solver(margin_m=3.0, run_distance_m=6.5),
     )
     fast = make_case(250.0, irregularities=[DippedJoint(0.02, 3.0)], solver=Solver())  # as fig07's
     cases = {"heavy": heavy, "step": step, "flat": flat, "fast": fast}
@@ -698,10 +705,12 @@ def test_a_step_up_is_met_where_the_wheel_touches_its_corner_and_p1_follows_at_o
     assert 0.0 < values["p1_time_ms"] < 1.0 and values["p1_kN"] * 1e3 > 1.3 * raw.model.P0
 
 
-def test_a_wheel_flat_is_measured_at_every_turn_and_the_largest_hit_reported(impact_runs):
+def test_a_wheel_flat_is_measured_at_every_counted_turn_and_the_largest_hit_reported(impact_runs):
     """0.5 m, then every 2πR = 2.64 m: three passages in 6.5 m, each landing elsewhere in its bay."""
-    flat = WheelFlat(0.05, position_m=0.5)
+    flat = WheelFlat(0.05, position_m=0.5, passages=3)
     assert flat.passages_m(6.5) == pytest.approx([0.5, 0.5 + 2 * math.pi * 0.42, 0.5 + 4 * math.pi * 0.42])
+    assert flat.passages_m(20.0) == flat.passages_m(None) == flat.passages_m(6.5)  # three counted
+    assert WheelFlat(0.05, position_m=0.5).passages_m(20.0) == [0.5]  # by default the first meeting
     raw = impact_runs["flat"]
     m, values = raw.model, instance_metrics(raw)
     assert [p.wheel for p in m.passages] == [1, 1, 1] and values["impact_passages"] == 3
@@ -709,8 +718,80 @@ def test_a_wheel_flat_is_measured_at_every_turn_and_the_largest_hit_reported(imp
     hits = [impact_peaks(x, m.dt, p.travel_m / m.v, m.case.metrics, m.P0, m.window_start[0] * m.dt)
             for p in m.passages]  # fmt: skip
     assert values["p1_kN"] == max(h.p1 for h in hits) / 1e3 and values["p2_kN"] == max(h.p2 for h in hits) / 1e3
+    rows = passage_impacts(raw)
+    assert [(r["wheel"], r["passage"]) for r in rows] == [(1, 1), (1, 2), (1, 3)]
+    assert [r["p1_kN"] for r in rows] == [h.p1 / 1e3 for h in hits] and [r["p2_kN"] for r in rows] == [
+        h.p2 / 1e3 for h in hits
+    ]
     assert max(h.p1 for h in hits) > 1.01 * min(h.p1 for h in hits)  # where the hit lands matters
     assert values["impact_wheel"] == 1 and all(math.isnan(values[f"p1_w{j}_kN"]) for j in (2, 3, 4))
+
+
+@pytest.mark.slow
+def test_a_flats_p1_and_p2_do_not_change_when_the_run_goes_on_past_its_counted_turns():
+    """Issue 28.2's acceptance: two counted meetings; runs of 6.5 m (three meetings in it) and
+    9 m (four) on the same rail report the same P1 and P2, to the last bit (the meetings after
+    the counted ones are run but not counted; the same rail, so that only the run differs)."""
+    from helpers import make_case
+
+    from vict_mc.engine.batch import run_models
+    from vict_mc.model.assembly import assemble, layout
+
+    flat = WheelFlat(0.05, position_m=0.5, passages=2)
+    longer = make_case(80.0, irregularities=[flat], solver=Solver(margin_m=3.0, run_distance_m=9.0, output_every=20))
+    rail = layout(longer)[0]
+    cases = [dataclasses.replace(longer, supports=rail, solver=dataclasses.replace(longer.solver, run_distance_m=r))
+             for r in (6.5, 9.0)]  # fmt: skip
+    rows = [instance_metrics(raw) for raw in run_models([assemble(c) for c in cases], threads=2)]
+    assert rows[0]["impact_passages"] == rows[1]["impact_passages"] == 2
+    assert rows[0]["p1_kN"] == rows[1]["p1_kN"] and rows[0]["p2_kN"] == rows[1]["p2_kN"]
+    assert math.isfinite(rows[0]["p2_kN"]) and rows[0]["p1_kN"] > 1.3 * cases[0].vehicle.P0 / 1e3
+
+
+def test_a_dipped_joint_at_250_kmh_with_the_default_run_has_its_p2(impact_runs):
+    """Issue 28.3's acceptance: the default run goes on past the joint for record_post_ms (2.8 m
+    at 250 km/h, beyond after_defect_m's 1 m), so P2's 20 ms window is recorded."""
+    raw = impact_runs["fast"]
+    values = instance_metrics(raw)
+    assert math.isfinite(values["p2_kN"]) and values["p2_kN"] * 1e3 > raw.model.P0
+    assert not any(w.startswith(WARN_P2_NOT_RECORDED) for w in instance_warnings(raw))
+    m = raw.model
+    past = m.n_steps * m.dt * m.v - m.passages[0].travel_m
+    assert past >= m.v * m.case.metrics.record_post_ms * 1e-3 - m.v * m.dt > m.case.solver.after_defect_m
+
+
+def test_fig7s_250_kmh_joint_is_a_landing_of_wheel_1_and_says_so(impact_runs):
+    """Issue 28.4's acceptance: at 250 km/h wheel 1 flies over the dip's falling side (some 7 ms)
+    and lands at the kink, so its P1 is a landing: flagged in p1_landing and a warning naming
+    wheel 1; a wheel that keeps contact (80 km/h) is not."""
+    raw = impact_runs["fast"]
+    m, values = raw.model, instance_metrics(raw)
+    assert values["impact_wheel"] == 1 and values["p1_landing"] == 1.0
+    (reason,) = [w for w in instance_warnings(raw, values) if w.startswith(WARN_P1_LANDING)]
+    assert reason.startswith(f"{WARN_P1_LANDING} (wheel 1: off the rail for ")
+    x = raw.windows[0][~np.isnan(raw.windows[0])]
+    t_ref, t0 = m.passages[0].travel_m / m.v, m.window_start[0] * m.dt
+    start, lasted = landing_flight(x, m.dt, t_ref, values["p1_time_ms"] * 1e-3, m.case.metrics, t0)
+    assert lasted * 1e3 > CONTACT_LOSS_LIMIT_MS and start < 0 < values["p1_time_ms"] * 1e-3
+    assert np.all(x[: round((t_ref + start + lasted - t0) / m.dt)][-5:] <= 0.0)  # off the rail until then
+    assert instance_metrics(impact_runs["heavy"])["p1_landing"] == 0.0
+
+
+def test_a_landing_is_found_only_in_p1s_lead_up():
+    """A constructed record: a 3 ms flight that ends 1 ms before t_ref is P1's landing; the same
+    flight ending 5 ms before (beyond LANDING_LEAD_MS) or lasting 0.5 ms (a bounce) is not."""
+    dt, opt = 1e-5, MetricOptions()
+    t = np.arange(-0.02, 0.03, dt)
+
+    def record(end_ms, length_ms):
+        x = np.full(t.size, P0) + A1 * np.exp(-(((t - 0.5e-3) / 2e-4) ** 2))
+        x[(t > (end_ms - length_ms) * 1e-3) & (t <= end_ms * 1e-3)] = 0.0
+        return x
+
+    assert landing_flight(record(-1.0, 3.0), dt, 0.0, 0.5e-3, opt, t[0]) is not None
+    assert impact_peaks(record(-1.0, 3.0), dt, 0.0, opt, P0, t[0]).p1_landing
+    assert landing_flight(record(-1.0 - LANDING_LEAD_MS - 2.0, 3.0), dt, 0.0, 0.5e-3, opt, t[0]) is None
+    assert landing_flight(record(-1.0, 0.5), dt, 0.0, 0.5e-3, opt, t[0]) is None
 
 
 def test_at_high_speed_p1_passes_over_the_shoulder_of_the_rise_to_the_contact_peak(impact_runs):

@@ -67,7 +67,7 @@ LIMIT_TEXT = {
     "threshold": "Failure when the metric exceeds it (the metric's unit); a number, or a distribution table for a "
     'random capacity (a site\'s, unless it says `scope = "pass"`).',
 }
-LIMIT_METRICS = tuple(m for m in METRIC_COLUMNS if m not in ("impact_wheel", "impact_passages"))
+LIMIT_METRICS = tuple(m for m in METRIC_COLUMNS if m not in ("impact_wheel", "impact_passages", "p1_landing"))
 ONE_WHEEL_METRICS = ("p1_kN", "p2_kN", "p1_time_ms", "p2_time_ms", *WHEEL_COLUMNS)
 """Metrics of one wheel (the reported one, or wheel j), not of the whole vehicle's pass."""
 MAX_INSTANCES = 10**7

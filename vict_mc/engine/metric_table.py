@@ -143,6 +143,10 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("impact_wheel", "reported wheelset", "", doc="The wheelset of p1_kN and p2_kN (0: none)."),
     MetricSpec("impact_passages", "passages over the defect", "",
                doc="Passages of the reported wheel with a P1 (a wheel flat meets the rail once a turn)."),
+    MetricSpec("p1_landing", "P1 is a landing", "",
+               doc="1 where the reported wheel was off the rail in P1's lead-up, so that its P1 is the force of "
+                   "its landing from a flight over the defect's start (vict_mc.engine.metrics.landing_flight), "
+                   "0 where not, NaN without a P1."),
     MetricSpec("p1_max_kN", "largest P1 force of any wheel", "kN",
                doc="The largest P1 over every wheel of the vehicle or train (NaN only if no wheel has one): "
                    "the P1 of a vehicle's (or train's) pass."),
@@ -196,7 +200,7 @@ METRICS: tuple[MetricSpec, ...] = (
 """The built-in metrics, in the order of their columns (and, for what the kernel keeps, of
 its slots: the per-wheel slots first)."""
 
-LABELS = ("impact_wheel", "impact_passages")
+LABELS = ("impact_wheel", "impact_passages", "p1_landing")
 """The columns that label an instance's impact rather than measure it (a report does not
 summarise them)."""
 

@@ -212,7 +212,8 @@ class Impact:
 
     ``p1``, ``p2`` [N]; ``p1_time``, ``p2_time`` [s] after ``t_ref``; ``p1_edge``: "start" or
     "end" when P1 is the window's maximum on that edge and the force just outside it is at
-    least as large (the peak lies outside the window), else None.
+    least as large (the peak lies outside the window), else None; ``p1_landing``: P1 is the
+    wheel's landing from a flight (:func:`landing_flight`).
     """
 
     p1: float
@@ -220,6 +221,8 @@ class Impact:
     p2: float
     p2_time: float
     p1_edge: str | None = None
+    p1_landing: bool = False
+    """The wheel was off the rail in P1's lead-up (:func:`landing_flight`): P1 is its landing."""
 
 
 def impact_peaks(
@@ -235,12 +238,13 @@ def impact_peaks(
     """
     x, dt, t_ref, t0, P0 = _checked(force, dt, t_ref, t0, P0)
     p1, p1_time, edge = _p1(x, dt, t_ref, options, P0, t0)
+    landing = math.isfinite(p1_time) and landing_flight(x, dt, t_ref, p1_time, options, t0) is not None
     w2 = _window_indices(x.size, dt, t0, t_ref, options.p2_window_ms)
     if w2 is None:
-        return Impact(p1, p1_time, math.nan, math.nan, edge)
+        return Impact(p1, p1_time, math.nan, math.nan, edge, landing)
     y = lowpass_zero_phase(x, dt, options.p2_cutoff_hz, options.p2_filter_order)
     k = w2.start + int(np.argmax(y[w2]))
-    return Impact(p1, p1_time, float(y[k]), t0 + k * dt - t_ref, edge)
+    return Impact(p1, p1_time, float(y[k]), t0 + k * dt - t_ref, edge, landing)
 
 
 def _checked(force, dt, t_ref, t0, P0) -> tuple[np.ndarray, float, float, float, float]:
@@ -350,8 +354,30 @@ def summarise_impacts(
     return out
 
 
+def passage_impacts(raw) -> list[dict[str, float | int]]:
+    """P1 and P2 of every counted passage of every wheel over the first discrete defect, one
+    row each, in the order of :attr:`vict_mc.model.assembly.Model.passages`: ``wheel``,
+    ``passage`` (1.. for that wheel: a wheel flat's turns, up to its ``passages``),
+    ``t_ref_ms`` (when the wheel reached the defect's reference point), ``p1_kN``,
+    ``p1_time_ms``, ``p2_kN``, ``p2_time_ms`` (NaN where a window is not recorded). A wheel's
+    ``p1_w<j>_kN`` and ``p2_w<j>_kN`` are the largest of its rows."""
+    m = raw.model
+    rows, seen = [], {}
+    kN, ms = UNITS["kN"].from_si, UNITS["ms"].from_si
+    for p in m.passages:
+        seen[p.wheel] = seen.get(p.wheel, 0) + 1
+        start, t_ref = m.window_start[p.wheel - 1], p.travel_m / m.v
+        x = _recorded(raw.windows[p.wheel - 1]) if start >= 0 else None
+        P0 = m.wheel_P0(p.wheel)
+        imp = impact_peaks(x, m.dt, t_ref, m.case.metrics, P0, start * m.dt) if x is not None else None
+        values = (math.nan,) * 4 if imp is None else (kN(imp.p1), ms(imp.p1_time), kN(imp.p2), ms(imp.p2_time))
+        rows.append({"wheel": p.wheel, "passage": seen[p.wheel], "t_ref_ms": ms(t_ref)}
+                    | dict(zip(("p1_kN", "p1_time_ms", "p2_kN", "p2_time_ms"), values, strict=True)))  # fmt: skip
+    return rows
+
+
 _NO_IMPACT = {"p1_kN": math.nan, "p2_kN": math.nan, "p1_time_ms": math.nan, "p2_time_ms": math.nan,
-              "impact_wheel": 0, "impact_passages": 0}  # fmt: skip
+              "impact_wheel": 0, "impact_passages": 0, "p1_landing": math.nan}  # fmt: skip
 
 
 def _worst(found: list[Impact], wheel: int) -> dict[str, float | int]:
@@ -364,7 +390,7 @@ def _worst(found: list[Impact], wheel: int) -> dict[str, float | int]:
     b = max(with_p2, key=lambda imp: imp.p2) if with_p2 else Impact(math.nan, math.nan, math.nan, math.nan)
     kN, ms = UNITS["kN"].from_si, UNITS["ms"].from_si
     return {"p1_kN": kN(a.p1), "p2_kN": kN(b.p2), "p1_time_ms": ms(a.p1_time), "p2_time_ms": ms(b.p2_time),
-            "impact_wheel": wheel, "impact_passages": len(with_p1)}  # fmt: skip
+            "impact_wheel": wheel, "impact_passages": len(with_p1), "p1_landing": float(a.p1_landing)}  # fmt: skip
 
 
 SLEEPER_COLUMNS = sleeper_columns()
@@ -461,7 +487,8 @@ WARN_NOT_REACHED = "defect not reached"
 WARN_P2_NOT_RECORDED = "P2 window not recorded"
 WARN_P1_AT_EDGE = "P1 at the window's edge"
 WARN_CONTACT_LOST = "contact lost at the defect"
-WARNING_REASONS = (WARN_NOT_REACHED, WARN_P2_NOT_RECORDED, WARN_P1_AT_EDGE, WARN_CONTACT_LOST)
+WARN_P1_LANDING = "P1 is a landing"
+WARNING_REASONS = (WARN_NOT_REACHED, WARN_P2_NOT_RECORDED, WARN_P1_AT_EDGE, WARN_CONTACT_LOST, WARN_P1_LANDING)
 """What :func:`instance_warnings` can report, each reason starting with one of these:
 
 * ``defect not reached``: the case has a discrete defect, but no wheel reaches it within the
@@ -476,8 +503,33 @@ WARNING_REASONS = (WARN_NOT_REACHED, WARN_P2_NOT_RECORDED, WARN_P1_AT_EDGE, WARN
   impact came before the window);
 * ``contact lost at the defect``: a wheel that passed the defect was off the rail, without a
   break, for longer than :data:`CONTACT_LOSS_LIMIT_MS`, in a loss that overlaps the P1 window
-  or spans the P2 window's start.
+  or spans the P2 window's start;
+* ``P1 is a landing``: the reported wheel was off the rail for longer than
+  :data:`CONTACT_LOSS_LIMIT_MS` in P1's lead-up (:func:`landing_flight`): it flew over the
+  start of the defect (a dip's falling side at high speed) and its P1 is the force of its
+  landing, not of the wheel running into the defect (``p1_landing`` = 1).
 """
+
+LANDING_LEAD_MS = 2.0
+"""How long before the P1 window's start a flight may end and still make P1 its landing [ms]:
+two periods of the 1 kHz P1 oscillation (:data:`CONTACT_LOSS_LIMIT_MS`), the time a landing's
+own peak takes to come and go."""
+
+
+def landing_flight(
+    force: np.ndarray, dt: float, t_ref: float, p1_time: float, options: MetricOptions, t0: float = 0.0
+) -> tuple[float, float] | None:
+    """The flight P1 lands from, as (its start relative to ``t_ref`` [s], its duration [s]): the
+    longest loss of contact longer than :data:`CONTACT_LOSS_LIMIT_MS` that ends in P1's lead-up,
+    from :data:`LANDING_LEAD_MS` before the P1 window's start to P1 itself (``p1_time`` [s]
+    after ``t_ref``); None if there is none. Other arguments as for :func:`impact_forces`."""
+    lead_lo = t_ref + (options.p1_window_ms[0] - LANDING_LEAD_MS) * 1e-3
+    hits = [
+        (first - t_ref, last - first + dt)
+        for first, last in contact_losses(force, dt, t0)
+        if lead_lo <= last < t_ref + p1_time and (last - first + dt) * 1e3 > CONTACT_LOSS_LIMIT_MS
+    ]
+    return max(hits, key=lambda h: h[1]) if hits else None
 
 
 def _recorded_passages(raw) -> list[tuple[int, np.ndarray, float, float]]:
@@ -601,7 +653,15 @@ def _reported_wheel_warnings(j: int, force: np.ndarray, t0: float, t_ref: float,
             f"{WARN_P2_NOT_RECORDED} (wheel {j}: its record {_covers(force, t0, t_ref, m.dt)} from reaching "
             f"the defect, the P2 window is {lo:g} to {hi:g} ms)"
         )
-    edge = p1_edge(force, m.dt, t_ref, opt, m.wheel_P0(j), t0)
+    p1, p1_time, edge = _p1(force, m.dt, t_ref, opt, m.wheel_P0(j), t0)
+    flight = landing_flight(force, m.dt, t_ref, p1_time, opt, t0) if math.isfinite(p1_time) else None
+    if flight is not None:
+        start, lasted = flight
+        out.append(
+            f"{WARN_P1_LANDING} (wheel {j}: off the rail for {lasted * 1e3:.2f} ms from {start * 1e3:.2f} ms, "
+            f"it lands {(start + lasted) * 1e3:.2f} ms from reaching the defect; its P1, {p1 / 1e3:.1f} kN at "
+            f"{p1_time * 1e3:.2f} ms, is the landing's force)"
+        )
     if edge is not None:
         at = opt.p1_window_ms[0 if edge == "start" else 1]
         trend = "falls from before" if edge == "start" else "still rises at"

@@ -150,17 +150,31 @@ class Model:
 def geometry(case: Case) -> tuple[np.ndarray, float, float]:
     """Wheel start positions on the rail, run distance and the rail length needed [m].
 
-    The last wheelset of the train starts ``margin_m`` from the rail's start; the rail ends
-    ``margin_m`` beyond wheelset 1's final position. Without ``run_distance_m`` the run ends
-    ``after_defect_m`` after the last car's first wheelset reaches the last discrete defect
-    (a single car's: after wheelset 1 reaches it).
+    Track coordinates (docs/model.md, *Track coordinates*): a defect's ``position_m`` and a
+    profile's abscissa are the distance ``s`` along the rail from the track origin, a fixed
+    point of the track: a sleeper of the nominal grid, whose sleepers lie at
+    ``s = k spacing_m`` (k an integer). Wheelset 1 starts at the origin, the train behind it.
+    The origin lies the fewest whole bays plus half a bay from the rail's start (where the
+    grid's first sleeper is half a bay in) that put the train's last wheelset at least
+    ``margin_m`` from the rail's start, so where a defect lies in its sleeper bay depends on
+    neither the train's length nor ``margin_m``.
+
+    Without ``run_distance_m`` the run ends when the last car's first wheelset (a single
+    car's wheelset 1) is past the last discrete defect by ``after_defect_m`` or by the
+    distance run in ``metrics.record_post_ms``, whichever is longer: the full-rate record,
+    which holds the P1 and P2 windows, ends inside the run at any speed. The rail ends
+    ``margin_m`` beyond wheelset 1's final position (rounded up to whole bays). Returns
+    ``(x_w0, run, need)``: wheelset start positions on the rail (4 C,), the run [m], the rail
+    length needed [m].
     """
     solver, offsets = case.solver, case.wheel_offsets
     run = solver.run_distance_m
     if run is None:
         last = irr.last_defect_travel(case.irregularities)
-        run = 2.0 if last is None else max(last + solver.after_defect_m + offsets[-4], 0.5)
-    x1 = solver.margin_m + offsets[-1]
+        after = max(solver.after_defect_m, case.vehicle.v * case.metrics.record_post_ms * 1e-3)
+        run = 2.0 if last is None else max(last + after + offsets[-4], 0.5)
+    spacing = case.track.spacing_m
+    x1 = (math.ceil((solver.margin_m + offsets[-1]) / spacing - 0.5 - 1e-9) + 0.5) * spacing  # the origin
     x_w0 = x1 - np.array(offsets)
     return x_w0, run, x1 + run + solver.margin_m
 

@@ -1,9 +1,11 @@
 """Wheel/rail irregularities z0 (positive: the rail surface lies lower, or the wheel is smaller).
 
 Every irregularity answers one question: what is z0 under wheelset ``wheel`` after it has
-travelled ``travel`` metres? Track defects are placed by ``position_m``, the distance ahead of
-wheelset 1's starting point, so wheelset j (starting ``offset`` behind it) is over track
-coordinate ``s = travel - offset``. Wheel flats belong to one wheelset and repeat every 2πR.
+travelled ``travel`` metres? Track defects are placed by ``position_m``, a track coordinate: the
+distance from the track origin, a sleeper of the nominal grid where wheelset 1 starts
+(:func:`vict_mc.model.assembly.geometry`; docs/model.md, *Track coordinates*), so wheelset j
+(starting ``offset`` behind it) is over track coordinate ``s = travel - offset``. Wheel flats
+belong to one wheelset and repeat every 2πR.
 
 Discrete defects (dipped joint, step joint, wheel flat) also say where each wheel meets them
 (``reference_m``, on the defect's own coordinate): that is time zero of the P1/P2 windows
@@ -33,9 +35,9 @@ from .params import Bound, ParameterError, require
 
 _MM = ((1e-3, "mm"),)
 _POSITION = Bound(0.0, 100.0, "m ahead of wheelset 1's start", 3.0, "on a rail the model can afford")
-"""Track defect positions: ahead of wheelset 1's start (``position_m`` is measured from it; a
-defect behind it lies under the car or off the modelled rail, which starts ``solver.margin_m``
-behind wheelset 4), and within 100 m: the model settles from its static state within a few
+"""Track defect positions: from the track origin, where wheelset 1 starts (a defect behind it
+lies under the car or off the modelled rail, which starts at least ``solver.margin_m``
+behind the train's last wheelset), and within 100 m: the model settles from its static state within a few
 metres (the studies place defects 1.5-6 m ahead), while the rail, and so the model, grows
 with the run (two modes a sleeper bay: a joint 6 m ahead gives about 50 sleepers and 100
 modes, one 100 m ahead about 220 sleepers and 440 modes)."""
@@ -199,9 +201,10 @@ class WheelIrregularity(Irregularity):
         """The wheel's travels [m] up to ``travel_end`` where z0 has a kink, in increasing order."""
 
     @abc.abstractmethod
-    def passages_m(self, travel_end: float) -> list[float]:
-        """The wheel's travel at each meeting of the defect's reference point with the rail,
-        up to ``travel_end`` [m]."""
+    def passages_m(self, travel_end: float | None) -> list[float]:
+        """The wheel's travel at each meeting of the defect's reference point with the rail
+        that P1 and P2 count, up to ``travel_end`` [m] (None: every counted meeting, however
+        long the run)."""
 
 
 def _finite(value: float, key: str) -> None:
@@ -554,6 +557,12 @@ class WheelFlat(WheelIrregularity):
     """"chordal" (a fresh flat) or "rounded" (a worn one)."""
     R: float = 0.42
     """Wheel radius [m] (set from [contact] R by the study layer)."""
+    passages: int = 1
+    """Meetings of the flat with the rail that P1 and P2 are taken over, the first at
+    ``position_m`` and one every turn after it: a wheel's P1 and P2 are the largest over these
+    (each meeting's own values are :func:`vict_mc.engine.metrics.passage_impacts`), and the
+    default run covers them (1, the default: the first meeting alone). Meetings later in a
+    longer run are not counted, so the reported numbers do not grow with the run."""
 
     kind: ClassVar[str] = "wheel_flat"
     discrete: ClassVar[bool] = True
@@ -572,17 +581,23 @@ class WheelFlat(WheelIrregularity):
             f"expected 0 <= position_m < 2πR = {circ:.4f} m (the first meeting), got {self.position_m}",
         )
         require(self.shape in ("chordal", "rounded"), f"{p}.shape", "expected chordal|rounded")
+        require(
+            isinstance(self.passages, int) and not isinstance(self.passages, bool) and 1 <= self.passages <= 50,
+            f"{p}.passages",
+            f"expected a whole number of meetings 1..50, got {self.passages!r}",
+        )
 
     @property
     def reference_m(self) -> float:
         """The flat's centre, in its wheel's travel at the first meeting [m]."""
         return self.position_m
 
-    def passages_m(self, travel_end: float) -> list[float]:
-        """Its wheel's travel at each meeting of the flat's centre with the rail, up to ``travel_end`` [m]."""
+    def passages_m(self, travel_end: float | None) -> list[float]:
+        """Its wheel's travel at each of the first ``passages`` meetings of the flat's centre
+        with the rail, up to ``travel_end`` [m] (None: all ``passages`` of them)."""
         circ = 2 * math.pi * self.R
-        turns = max(0, math.floor((travel_end - self.position_m) / circ)) + 1
-        return [self.position_m + k * circ for k in range(turns)]
+        turns = self.passages if travel_end is None else max(0, math.floor((travel_end - self.position_m) / circ)) + 1
+        return [self.position_m + k * circ for k in range(min(turns, self.passages))]
 
     @property
     def depth_m(self) -> float:
@@ -674,6 +689,7 @@ def first_defect_passages(irregularities, offsets, travel_end: float | None = No
 
 
 def last_defect_travel(irregularities) -> float | None:
-    """Travel of wheelset 1 (or of the flat's wheel) to the last discrete defect's first passage."""
-    ends = [irr.position_m for irr in irregularities if irr.discrete]
+    """Travel of wheelset 1 (or of the flat's wheel) to the last discrete defect's first passage
+    (a wheel flat's: the last of its counted ``passages``)."""
+    ends = [irr.position_m if is_track(irr) else irr.passages_m(None)[-1] for irr in irregularities if irr.discrete]
     return max(ends) if ends else None

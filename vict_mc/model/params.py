@@ -386,10 +386,12 @@ class Solver:
     margin_m: float = 5.0
     """Rail modelled beyond the outer wheelsets at start and end [m] (see reports/convergence)."""
     run_distance_m: float | None = None
-    """Distance travelled [m]; None: to ``after_defect_m`` past the last discrete defect
-    (or 2 m without one)."""
+    """Distance travelled [m]; None: past the last discrete defect by ``after_defect_m`` or
+    ``metrics.record_post_ms`` of travel, the longer (or 2 m without one)."""
     after_defect_m: float = 1.0
-    """Run on this far past the last discrete defect when ``run_distance_m`` is None [m]."""
+    """Run on at least this far past the last discrete defect when ``run_distance_m`` is None
+    [m]; the run goes further where ``metrics.record_post_ms`` at the speed is longer, so
+    that the P1 and P2 windows are recorded (vict_mc.model.assembly.geometry)."""
     output_every: int = 10
     """Record histories every this many steps."""
     psi: float = 0.5

@@ -6,9 +6,11 @@ is shared with :mod:`vict_mc.model.assembly`: the matrices are assembled here el
 spring-damper is one connector ``e = g · X`` contributing ``k g gᵀ`` and ``c g gᵀ``, summed by
 ``scipy.sparse``), the static equilibrium is a solve of the assembled track and vehicle blocks,
 and time integration uses SciPy's adaptive ``solve_ivp``. Only the inputs are shared: the
-parameter objects, :func:`vict_mc.model.assembly.layout` (sleepers, wheel start positions, run distance),
+parameter objects, the given supports (``Case.supports``: a study's realised sleepers),
 :func:`vict_mc.model.assembly.n_modes`, :class:`vict_mc.model.assembly.HalfCar` (the half-car values) and the
-irregularity geometry of :mod:`vict_mc.model.irregularity`.
+irregularity geometry of :mod:`vict_mc.model.irregularity`. The track datum (where the
+wheels start on the rail, the run, the rail's length) is worked out here on its own
+(:func:`_track_layout`), from docs/model.md's statement, not from the engine's ``geometry``.
 
 Degrees of freedom, displacements positive downward (SI units; pitch angles in rad, modal
 coordinates in kg^(1/2) m)::
@@ -42,9 +44,9 @@ import numpy as np
 import scipy.sparse
 from scipy.integrate import solve_ivp
 
-from .assembly import HalfCar, layout, n_modes
+from .assembly import HalfCar, n_modes
 from .irregularity import Profile, breakpoints_of_wheel, is_track, z0_of_wheel
-from .params import G_ACC, Case
+from .params import G_ACC, Case, ParameterError
 from .track import Supports
 
 N_VEHICLE = 10
@@ -129,8 +131,41 @@ class _Instance:
         return math.sqrt(2.0 / (m * length)) * np.sin(phase)
 
 
+def _track_layout(case: Case) -> tuple[Supports, np.ndarray, float]:
+    """Sleepers, wheel start positions on the rail and the run [m], from docs/model.md's
+    *Track coordinates*: wheelset 1 starts at the track origin, a sleeper of the grid that
+    starts half a bay into the rail, the first such sleeper with the last wheelset at least
+    ``margin_m`` from the rail's start;
+    the run ends when the last car's first wheelset is the longer of ``after_defect_m`` and
+    ``record_post_ms`` of travel past the last discrete defect; the rail goes ``margin_m``
+    past wheelset 1's end."""
+    sol, spacing = case.solver, case.track.spacing_m
+    behind = np.asarray(case.wheel_offsets, float)
+    sleeper = 0  # the grid's sleepers, counted from the rail's start, until the train fits behind one
+    while (sleeper + 0.5) * spacing - behind[-1] < sol.margin_m * (1 - 1e-12):
+        sleeper += 1
+    origin = (sleeper + 0.5) * spacing
+    run = sol.run_distance_m
+    if run is None:
+        ends = [irr.position_m for irr in case.irregularities if irr.discrete]
+        if ends:
+            past = max(sol.after_defect_m, case.metrics.record_post_ms / 1e3 * case.vehicle.v)
+            run = max(max(ends) + behind[-4] + past, 0.5)
+        else:
+            run = 2.0
+    need = origin + run + sol.margin_m
+    if case.supports is not None:
+        sup = case.supports
+        if sup.length < need - 1e-9:
+            raise ParameterError("solver.run_distance_m", f"the supports give {sup.length:.3f} m, need {need:.3f} m")
+    else:
+        n = math.ceil(need / spacing)
+        sup = Supports.from_positions(case.track, spacing * (0.5 + np.arange(n)), spacing * n)
+    return sup, origin - behind, float(run)
+
+
 def _instance(case: Case) -> _Instance:
-    sup, x_w0, run = layout(case)
+    sup, x_w0, run = _track_layout(case)
     veh = case.vehicle
     return _Instance(
         case=case,
