@@ -20,7 +20,7 @@ def _mixed_models():
         make_case(80.0, [DippedJoint(0.02, 1.5)]),
         make_case(40.0, [StepJoint(1e-3, 1.0)]),
         make_case(120.0, [WheelFlat(0.05, wheel=1, position_m=0.5)]),
-        make_case(60.0, [Corrugation(0.1, 1e-4, 0.5, 1.0)], solver=Solver(margin_m=4.0, modes=60)),
+        make_case(60.0, [Corrugation(0.1, 1e-4, 0.5, 1.0)], solver=Solver(margin_m=4.0, modes=60, run_distance_m=2.0)),
         make_case(100.0, [DippedJoint(0.01, 2.5, shape="rounded")], solver=Solver(margin_m=2.0)),
         make_case(70.0, solver=Solver(margin_m=3.0, run_distance_m=1.0)),
         make_case(90.0, [StepJoint(-1e-3, 1.0)]),

@@ -588,7 +588,10 @@ def test_instance_status_is_ok_or_the_warnings_joined():
 # Constructed cases, run once together (Table 2 / C62A model, 3 m margins, 80 km/h).
 WARNING_CASES = {
     "clean": ({"irregularities": [DippedJoint(0.02, 1.0)]}, ()),
-    "corrugation only": ({"irregularities": [Corrugation(0.1, 3e-4, 1.0, 1.0)]}, ()),
+    "corrugation only": (
+        {"irregularities": [Corrugation(0.1, 3e-4, 1.0, 1.0)], "solver": Solver(margin_m=3.0, run_distance_m=2.5)},
+        (),
+    ),
     "beyond the run": (
         {"irregularities": [DippedJoint(0.02, 3.0)], "solver": Solver(margin_m=3.0, run_distance_m=1.0)},
         (WARN_NOT_REACHED,),

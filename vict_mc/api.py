@@ -198,6 +198,8 @@ def describe(study: Study, chunk_size: int | None = None) -> list[str]:
         f"first instance: {first.ndof} DOF ({first.N} sleepers, {first.K} modes), dt {first.dt:.3e} s, "
         f"{first.n_steps} steps",
     ]
+    if (note := study.no_defect_note()) is not None:
+        lines.append(note)
     if study.reliability is not None:
         return [*lines, *describe_reliability(study)]
     workers = est["build_workers"]

@@ -137,6 +137,8 @@ def _run(args) -> int:
     t0 = time.perf_counter()
     if (same := study.identical_instances_warning()) is not None:
         print(f"vict-mc: warning: {same}", file=sys.stderr)
+    if (note := study.no_defect_note()) is not None:
+        print(f"{study.name}: {note}")
     with warnings.catch_warnings():
         if same is not None:  # said above, in the command line's words; api.run would warn again
             warnings.filterwarnings("ignore", message=re.escape(same))

@@ -36,6 +36,7 @@ from .schema import (
     StudyError,
     apply_overrides,
     check_depth,
+    irregularity_kinds,
     plain,
     read_study_file,
     set_path,
@@ -174,6 +175,20 @@ class Study:
         return (f"{self.path}: study.instances = {self.replicates} but no input is random, so the "
                 f"{self.replicates} instances of each grid point are identical (add a [random] section or a "
                 "random profile, or set study.instances = 1)")  # fmt: skip
+
+    def no_defect_note(self) -> str | None:
+        """One line when the study's irregularities (at its first grid point) hold no discrete
+        defect: P1 and P2 need one, and which metrics answer instead over what run; None
+        otherwise."""
+        case = self.case()
+        if any(item.discrete for item in case.irregularities):
+            return None
+        discrete = ", ".join(name for name, cls in irregularity_kinds().items() if cls.discrete)
+        _, run, _ = geometry(case)
+        given = "solver.run_distance_m" if case.solver.run_distance_m is not None else "the default without one"
+        return (f"no discrete defect ({discrete}): P1 and P2 need one and are NaN here; this study's answers are "
+                f"dynamic_load_factor, force_q99_kN and force_q999_kN (instances.parquet) and every sleeper's "
+                f"rail-seat force (supports.parquet), over a run of {run:g} m ({given})")  # fmt: skip
 
     @property
     def n_points(self) -> int:

@@ -27,6 +27,14 @@ from .track import Supports, modal_stiffness, mode_shapes
 
 N_VEH = 10
 """Vehicle DOFs a car."""
+NO_DEFECT_RUN_M = 30.0
+"""The default run [m] of a case whose irregularities hold no discrete defect (a random or
+measured profile, corrugation): enough track for the statistics such a study reports instead
+of P1 and P2 (the wheel-rail force's quantiles over some 1.3 s at 80 km/h, 0.4 s at 250 km/h,
+the rail-seat peaks of 55 sleepers at 0.545 m), and more than one of the 25 m waves at the top
+of the D1 band (EN 13848-6, 3-25 m) that a random profile's standard deviation is set in."""
+SMOOTH_RUN_M = 2.0
+"""The default run [m] of a case with no irregularity at all (a smooth rail: nothing to wait for)."""
 FRONT = (1.0, -1.0, 1.0, -1.0)
 """Sign of lt in the primary spring of wheelsets 1..4 (+ front wheelset of its bogie)."""
 
@@ -162,7 +170,8 @@ def geometry(case: Case) -> tuple[np.ndarray, float, float]:
     Without ``run_distance_m`` the run ends when the last car's first wheelset (a single
     car's wheelset 1) is past the last discrete defect by ``after_defect_m`` or by the
     distance run in ``metrics.record_post_ms``, whichever is longer: the full-rate record,
-    which holds the P1 and P2 windows, ends inside the run at any speed. The rail ends
+    which holds the P1 and P2 windows, ends inside the run at any speed. Without a discrete
+    defect it is :data:`NO_DEFECT_RUN_M` (:data:`SMOOTH_RUN_M` without any irregularity). The rail ends
     ``margin_m`` beyond wheelset 1's final position (rounded up to whole bays). Returns
     ``(x_w0, run, need)``: wheelset start positions on the rail (4 C,), the run [m], the rail
     length needed [m].
@@ -172,7 +181,10 @@ def geometry(case: Case) -> tuple[np.ndarray, float, float]:
     if run is None:
         last = irr.last_defect_travel(case.irregularities)
         after = max(solver.after_defect_m, case.vehicle.v * case.metrics.record_post_ms * 1e-3)
-        run = 2.0 if last is None else max(last + after + offsets[-4], 0.5)
+        if last is not None:
+            run = max(last + after + offsets[-4], 0.5)
+        else:
+            run = NO_DEFECT_RUN_M if case.irregularities else SMOOTH_RUN_M
     spacing = case.track.spacing_m
     x1 = (math.ceil((solver.margin_m + offsets[-1]) / spacing - 0.5 - 1e-9) + 0.5) * spacing  # the origin
     x_w0 = x1 - np.array(offsets)

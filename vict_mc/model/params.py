@@ -387,7 +387,8 @@ class Solver:
     """Rail modelled beyond the outer wheelsets at start and end [m] (see reports/convergence)."""
     run_distance_m: float | None = None
     """Distance travelled [m]; None: past the last discrete defect by ``after_defect_m`` or
-    ``metrics.record_post_ms`` of travel, the longer (or 2 m without one)."""
+    ``metrics.record_post_ms`` of travel, the longer (without one: 30 m, enough track for the
+    force quantiles and per-sleeper statistics; 2 m on a smooth rail)."""
     after_defect_m: float = 1.0
     """Run on at least this far past the last discrete defect when ``run_distance_m`` is None
     [m]; the run goes further where ``metrics.record_post_ms`` at the speed is longer, so

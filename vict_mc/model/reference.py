@@ -152,7 +152,7 @@ def _track_layout(case: Case) -> tuple[Supports, np.ndarray, float]:
             past = max(sol.after_defect_m, case.metrics.record_post_ms / 1e3 * case.vehicle.v)
             run = max(max(ends) + behind[-4] + past, 0.5)
         else:
-            run = 2.0
+            run = 30.0 if case.irregularities else 2.0  # docs/model.md: without a discrete defect
     need = origin + run + sol.margin_m
     if case.supports is not None:
         sup = case.supports
