@@ -332,13 +332,17 @@ def test_a_profile_naming_a_file_that_is_no_profile_quotes_none_of_it(tmp_path, 
 RANDOM = GOOD.replace('preset = "C62A"', 'preset = "C62A"\nspeed_kmh = { dist = "uniform", low = 60.0, high = 100.0 }')
 
 
+HUNDRED_MARGINS = ", ".join(f"{3 + i / 100:.2f}" for i in range(100))
+"""A sweep of 100 grid points: 10^9 instances at max_instances = 10^7, too many for any machine."""
+
+
 @pytest.mark.parametrize(
     ("reliability", "key", "words"),
     [
         ("samples_per_level = 50000", "reliability.samples_per_level", "more than max_instances = 20,000"),
         ("samples_per_level = 1000000000000", "reliability.samples_per_level", "<= 100000, got 1000000000000"),
         (
-            'max_instances = 10000000\n[sweep]\n"solver.margin_m" = [3.00, 3.01, 3.02, 3.03, 3.04, 3.05, 3.06, 3.07, 3.08, 3.09, 3.10, 3.11, 3.12, 3.13, 3.14, 3.15, 3.16, 3.17, 3.18, 3.19, 3.20, 3.21, 3.22, 3.23, 3.24, 3.25, 3.26, 3.27, 3.28, 3.29, 3.30, 3.31, 3.32, 3.33, 3.34, 3.35, 3.36, 3.37, 3.38, 3.39, 3.40, 3.41, 3.42, 3.43, 3.44, 3.45, 3.46, 3.47, 3.48, 3.49, 3.50, 3.51, 3.52, 3.53, 3.54, 3.55, 3.56, 3.57, 3.58, 3.59, 3.60, 3.61, 3.62, 3.63, 3.64, 3.65, 3.66, 3.67, 3.68, 3.69, 3.70, 3.71, 3.72, 3.73, 3.74, 3.75, 3.76, 3.77, 3.78, 3.79, 3.80, 3.81, 3.82, 3.83, 3.84, 3.85, 3.86, 3.87, 3.88, 3.89, 3.90, 3.91, 3.92, 3.93, 3.94, 3.95, 3.96, 3.97, 3.98, 3.99]',
+            f'max_instances = 10000000\n[sweep]\n"solver.margin_m" = [{HUNDRED_MARGINS}]',
             "reliability.max_instances",
             "for their tables alone",
         ),

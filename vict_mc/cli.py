@@ -6,8 +6,10 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from . import __version__
@@ -127,23 +129,35 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
+    from . import api
     from .design.study import load_study
-    from .running import runner
 
     study = load_study(args.study, args.overrides)
     out = args.out or Path("runs") / study.name
     t0 = time.perf_counter()
-    if study.reliability is not None:
-        return _run_reliability(args, study, out, t0)
     if (same := study.identical_instances_warning()) is not None:
         print(f"vict-mc: warning: {same}", file=sys.stderr)
-    df = runner.run(study, out, chunk_size=args.chunk_size, threads=args.threads, quiet=args.quiet,
-                    restart=args.restart, dask=_dask_options(args), build_workers=args.build_workers)  # fmt: skip
+    with warnings.catch_warnings():
+        if same is not None:  # said above, in the command line's words; api.run would warn again
+            warnings.filterwarnings("ignore", message=re.escape(same))
+        df = api.run(study, out, chunk_size=args.chunk_size, threads=args.threads, quiet=args.quiet,
+                     restart=args.restart, dask=_dask_options(args), build_workers=args.build_workers)  # fmt: skip
+    took = time.perf_counter() - t0
+    if study.reliability is not None:
+        from .running.reliability_run import RESULT, instances
+
+        estimates = api.open_run(out).reliability
+        n = sum(instances(e) for e in estimates)
+        print(
+            f"{study.name}: {len(estimates)} reliability analysis(es), {n} instances in {took:.1f} s -> {out}/{RESULT}"
+        )
+        print(f"next: vict-mc report {out}")
+        return 0
     ok = int((df["status"] == "ok").sum())
     warned = int(df["status"].str.startswith("warning: ").sum())
     failed = len(df) - ok - warned
     notes = ", ".join([f"{ok} ok"] + [f"{warned} with warnings"] * bool(warned) + [f"{failed} failed"] * bool(failed))
-    print(f"{study.name}: {len(df)} instances ({notes}) in {time.perf_counter() - t0:.1f} s -> {out}")
+    print(f"{study.name}: {len(df)} instances ({notes}) in {took:.1f} s -> {out}")
     _headline(study, df, out)
     return 0
 
@@ -164,48 +178,17 @@ def _dask_options(args):
     return Options(args.dask, dashboard=not args.no_dashboard, verbose=args.verbose)
 
 
-def _run_reliability(args, study, out: Path, t0: float) -> int:
-    from .errors import RunError
-    from .running import reliability_run
-
-    if args.chunk_size:
-        raise RunError("--chunk-size does not apply to a [reliability] study (each batch is one launch)")
-    estimates = reliability_run.run(study, out, threads=args.threads, quiet=args.quiet, restart=args.restart,
-                                    dask=_dask_options(args), build_workers=args.build_workers)  # fmt: skip
-    n = sum(reliability_run.instances(e) for e in estimates)
-    print(f"{study.name}: {len(estimates)} reliability analysis(es), {n} instances in "
-          f"{time.perf_counter() - t0:.1f} s -> {out}/{reliability_run.RESULT}")  # fmt: skip
-    print(f"next: vict-mc report {out}")
-    return 0
-
-
 def _validate(args) -> int:
+    from . import api
     from .design.study import load_study
-    from .running import chunks, runner
 
     study = load_study(args.study, args.overrides)
-    first = chunks.check(study)
-    est = runner.estimate(study, first)
-    chunk = args.chunk_size or study.chunk_size or runner.DEFAULT_CHUNK
-    n = study.n_instances
+    lines = api.describe(study, args.chunk_size)
     print(f"study {study.name!r} ({args.study}): valid")
     if (same := study.identical_instances_warning()) is not None:
         print(f"vict-mc: warning: {same}", file=sys.stderr)
-    print(f"  instances {n} ({len(study.points())} grid points x {study.per_point}), design {study.design}")
-    print(f"  random inputs: {', '.join(study.random) or 'none'}")
-    print(f"  chunks {-(-n // chunk)} of <= {chunk}, ~{est['memory_per_instance_MB'] * chunk:.0f} MB each")
-    print(f"  first instance: {first.ndof} DOF ({first.N} sleepers, {first.K} modes), dt {first.dt:.3e} s, "
-          f"{first.n_steps} steps")  # fmt: skip
-    if study.reliability is not None:
-        from .design import limits
-
-        for line in limits.facts(study.reliability, study.layout(0)):
-            print(f"  {line}")
-        return 0
-    workers = est["build_workers"]
-    print(f"  about {est['instance_steps']:,} instance-steps, estimated {est['estimated_s']:.0f} s on this machine "
-          f"(kernel {est['kernel_s']:.0f} s; building {est['build_s']:.0f} s of core time in {workers} "
-          f"process{'es' if workers > 1 else ''} beside it)")  # fmt: skip
+    for line in lines:
+        print(f"  {line}")
     return 0
 
 

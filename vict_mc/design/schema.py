@@ -34,9 +34,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..engine.metrics import SUMMARY_METRICS
+from ..engine.metric_table import summary_metrics
 from ..model import fields as tf
-from ..model import irregularity as irr
+from ..model import kinds
+from ..model.irregularity import WheelIrregularity
 from ..model.params import (
     Contact,
     Histories,
@@ -118,9 +119,8 @@ def field_names(cls) -> list[str]:
 
 
 def irregularity_kinds() -> dict[str, type]:
-    from ..model.spectra import RandomProfile
-
-    return irr.KINDS | {RandomProfile.kind: RandomProfile}
+    """The irregularity kinds a study file may name (the one registry, :data:`vict_mc.model.kinds.KINDS`)."""
+    return kinds.KINDS
 
 
 def plain(value):
@@ -429,10 +429,11 @@ def _report_section(table: dict, path: Path) -> dict:
 
 
 def _metric_name(name: str, path: Path, key: str) -> None:
-    """A metric the report can present (metrics.SUMMARY_METRICS), or a one-line error with a guess."""
-    if name not in SUMMARY_METRICS:
-        close = difflib.get_close_matches(name, SUMMARY_METRICS, n=1, cutoff=0.5)
-        hint = f"; did you mean {close[0]!r}?" if close else f"; metrics: {', '.join(SUMMARY_METRICS)}"
+    """A metric the report can present (metric_table.summary_metrics), or a one-line error with a guess."""
+    known = summary_metrics()
+    if name not in known:
+        close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
+        hint = f"; did you mean {close[0]!r}?" if close else f"; metrics: {', '.join(known)}"
         raise StudyError(path, key, f"unknown metric {name!r}{hint}")
 
 
@@ -489,14 +490,15 @@ PASS_SECTIONS = ("vehicle", "contact")
 
 def default_scope(dotted: str, tree: dict) -> str:
     """The scope of a random input without a ``scope`` key: ``pass`` in :data:`PASS_SECTIONS` and
-    in a ``wheel_flat`` irregularity (a defect of the vehicle's wheel, which meets the rail at a
-    new phase at every pass), ``site`` everywhere else (the track, its per-sleeper fields and
+    in a wheel irregularity such as a ``wheel_flat`` (a defect of the vehicle's wheel, which
+    meets the rail at a new phase at every pass), ``site`` everywhere else (the track, its per-sleeper fields and
     selections, the track's irregularities and profiles, the model's own settings)."""
     parts = dotted.split(".")
     if parts[0] in PASS_SECTIONS:
         return "pass"
     if parts[0] == "irregularity" and len(parts) > 1 and parts[1].isdigit():
-        return "pass" if tree["irregularity"][int(parts[1])]["kind"] == irr.WheelFlat.kind else "site"
+        cls = irregularity_kinds().get(tree["irregularity"][int(parts[1])].get("kind"))
+        return "pass" if cls is not None and issubclass(cls, WheelIrregularity) else "site"
     return SCOPES[0]
 
 
@@ -577,14 +579,14 @@ def _resolve_section(table: dict, section: str, path: Path, label: str | None = 
 
 def _resolve_irregularity(table: dict, index: int, path: Path) -> dict:
     key = f"irregularity.{index}"
-    kinds = irregularity_kinds()
+    known = irregularity_kinds()
     if not isinstance(table, dict) or "kind" not in table:
-        raise StudyError(path, f"{key}.kind", f"expected one of {sorted(kinds)}")
+        raise StudyError(path, f"{key}.kind", f"expected one of {sorted(known)}")
     kind = table["kind"]
-    if not isinstance(kind, str) or kind not in kinds:
-        raise StudyError(path, f"{key}.kind", f"unknown kind {kind!r}; expected one of {sorted(kinds)}")
-    cls = kinds[kind]
-    valid = ["kind", "file"] if cls is irr.Profile else ["kind", *field_names(cls)]
+    if not isinstance(kind, str) or kind not in known:
+        raise StudyError(path, f"{key}.kind", f"unknown kind {kind!r}; expected one of {sorted(known)}")
+    cls = known[kind]
+    valid = ["kind", *cls.study_keys()]
     for name in table:
         if name not in valid:
             raise _unknown(path, f"{key}.{name}", name, valid)
@@ -656,7 +658,7 @@ def _valid_keys(tree: dict, prefix: list[str]) -> list[str]:
         return field_names(Vehicle) + ([GAP_KEY] if prefix[1] != "0" else [])
     if len(prefix) == 2 and prefix[0] == "irregularity":
         kind = tree["irregularity"][int(prefix[1])]["kind"]
-        return field_names(irregularity_kinds()[kind])
+        return list(irregularity_kinds()[kind].study_keys())
     return []
 
 

@@ -230,7 +230,7 @@ class Study:
 
     def resolved(self, point: dict[str, Any] | None = None) -> dict[str, Any]:
         """The base parameters with some dotted paths set: the tables and lists on those paths
-        are new, the rest is the base's own (read only; a deep copy took 5 % of a build)."""
+        are new, the rest is the base's own (read only: not deep-copied)."""
         tree = dict(self.base)
         for path, value in (point or {}).items():
             set_path(tree, path, value)
@@ -268,7 +268,7 @@ class Study:
             blocks = [(key, 1) for key in self.random]
             blocks += tf.track_blocks(case.track, spec, need) if spec.active else ()
             blocks += [(f"irregularity.{j}", item.n_normals) for j, item in enumerate(case.irregularities)
-                       if hasattr(item, "realise")]  # fmt: skip
+                       if item.random]  # fmt: skip
             memo[point] = ULayout(tuple(blocks), tuple(self.scopes.get(name, "site") for name, _ in blocks))
         return memo[point]
 
@@ -419,8 +419,7 @@ def parse_study(raw: dict[str, Any], path: Path, text: str = "") -> Study:
     check its values, and refused if too large for this machine (:mod:`vict_mc.design.budget`,
     from its first point before the sweep is expanded, then from every point)."""
     v = validate(raw, path)
-    study = Study(path, v.name, v.seed, v.base, v.sweep, text, v.replicates, v.design, v.chunk_size, v.random,
-                  v.report, v.max_hours, v.reliability, v.reliability_table, v.scopes)  # fmt: skip
+    study = Study(path=path, text=text, **v._asdict())  # the validated record's fields are the Study's
     if study.reliability is not None:
         try:
             limits.check_risk(study.reliability, study.layout(0))

@@ -124,7 +124,7 @@ def along_rail(supports: pd.DataFrame, columns: Sequence[str] = ("rail_seat_forc
             for q, colour in zip(quantiles, style.OKABE_ITO, strict=False):
                 name = "median" if q == 0.5 else f"q{q:g}"
                 ax.plot(x, by[c].quantile(q), ".-", ms=2.5, color=colour, label=name)
-            ax.set_ylabel(style.label(f"supports.{c}" if f"supports.{c}" in style.LABELS else c))
+            ax.set_ylabel(style.label(style.SUPPORTS + c))  # the sleeper's own metric, or c's label
             ax.legend(ncols=3)
         axes[0, 0].set_title(f"each sleeper's peak over the passage, across {supports['instance'].nunique()} instances")
         axes[-1, 0].set_xlabel("position on the rail [m]")

@@ -23,6 +23,8 @@ if "ipykernel" not in sys.modules and "inline" not in os.environ.get("MPLBACKEND
     matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from ..engine.metric_table import SLEEPER, metric_spec
+
 MM = 1 / 25.4
 """One millimetre in inches."""
 SINGLE_COLUMN = 88 * MM
@@ -57,21 +59,6 @@ RC = {
 UNITS = {"kN": "kN", "g": "g", "mm": "mm", "ms": "ms", "kmh": "km/h", "m": "m", "s": "s", "kg": "kg", "rad": "rad"}
 
 LABELS = {
-    "p1_kN": "P1 force",
-    "p2_kN": "P2 force",
-    "force_max_kN": "peak wheel/rail force",
-    "force_min_kN": "minimum wheel/rail force",
-    "contact_loss_ms": "time without contact",
-    "wheelset_accel_max_g": "peak wheelset acceleration",
-    "rail_accel_max_g": "peak rail acceleration",
-    "sleeper_accel_max_g": "peak sleeper acceleration",
-    "ballast_accel_max_g": "peak ballast acceleration",
-    "rail_deflection_max_mm": "peak rail deflection",
-    "pad_force_max_kN": "peak rail pad force",
-    "ballast_force_max_kN": "peak ballast force",
-    "subgrade_force_max_kN": "peak subgrade force",
-    "carbody_accel_max_g": "peak car body acceleration",
-    "rail_seat_force_max_kN": "peak rail-seat force, any sleeper",
     "vehicle.speed_kmh": "speed",
     "vehicle.Mw": "unsprung mass per axle",
     "track.Kp": "rail pad stiffness",
@@ -82,32 +69,52 @@ LABELS = {
     "force_w1_kN": "wheel/rail force, wheelset 1",
     "t_s": "time",
     "force_kN": "wheel/rail force",
-    # supports.parquet's per-sleeper peaks (a sleeper's own; instances.parquet's of the same name differ)
-    "supports.rail_seat_force_max_kN": "peak rail-seat force",
-    "supports.sleeper_displacement_max_mm": "peak sleeper displacement",
-    "supports.sleeper_accel_max_g": "peak sleeper acceleration",
-    "supports.ballast_force_max_kN": "peak ballast force",
-    "supports.subgrade_force_max_kN": "peak subgrade force",
 }
+"""Labels of inputs and history channels; a metric's label and unit are its entry's in the table
+of metrics (:func:`vict_mc.engine.metric_table.metric_spec`)."""
 UNIT_OF = {"vehicle.Mw": "kg", "track.Kp": "N/m"}
+
+
+SUPPORTS = "supports."
+"""A column of ``supports.parquet`` named with this prefix (``supports.sleeper_accel_max_g``) is
+labelled as the sleeper's own metric (``instances.parquet``'s of the same name differ)."""
+
+
+def _metric(column: str):
+    """The table of metrics' entry of a column and the column without its prefix (None, column)."""
+    if column.startswith(SUPPORTS):
+        bare = column[len(SUPPORTS) :]
+        return metric_spec(bare, SLEEPER), bare
+    return metric_spec(column), column
+
+
+def name(column: str) -> str:
+    """What a column is, without its unit: a metric's label (``p2_kN`` -> ``P2 force``), else
+    :data:`LABELS`' entry, else the column itself."""
+    spec, bare = _metric(column)
+    return spec.label_of(bare) if spec is not None else LABELS.get(bare, bare)
 
 
 def label(column: str) -> str:
     """An axis label with its unit from a column name: ``p2_kN`` -> ``P2 force [kN]``. A train's
-    first car stands for the train (``vehicle.0.speed_kmh`` is ``vehicle.speed_kmh``)."""
+    first car stands for the train (``vehicle.0.speed_kmh`` is ``vehicle.speed_kmh``); a
+    ``supports.`` column is the sleeper's own (:data:`SUPPORTS`)."""
+    spec, column = _metric(column)
+    if spec is not None:
+        return f"{spec.label_of(column)} [{spec.unit}]" if spec.unit else spec.label_of(column)
     column = re.sub(r"^vehicle\.0\.", "vehicle.", column)
-    name = LABELS.get(column, column)
+    shown = LABELS.get(column, column)
     if column.endswith((".sd_mm", ".d1_sd_mm")):  # a random profile's track quality
         return "track profile SD, D1 band [mm]" if column.endswith("d1_sd_mm") else "track profile SD [mm]"
     if column in UNIT_OF:
-        return f"{name} [{UNIT_OF[column]}]"
+        return f"{shown} [{UNIT_OF[column]}]"
     unit = column.rsplit("_", 1)[-1] if "_" in column else ""
     if unit in UNITS:
-        return f"{name} [{UNITS[unit]}]"
+        return f"{shown} [{UNITS[unit]}]"
     for suffix, u in (("_N_m", "N/m"), ("_m_s2", "m/s²"), ("_kg_m3", "kg/m³"), ("_m", "m")):
         if column.endswith(suffix):
             return f"{LABELS.get(column, column[: -len(suffix)])} [{u}]"
-    return name
+    return shown
 
 
 def log_ticks(ax) -> None:
@@ -132,8 +139,8 @@ def value_label(column: str, value: float) -> str:
     unit = label(column).rsplit(" [", 1)
     if len(unit) == 2:
         return f"{value:g} {unit[1].rstrip(']')}"
-    name = LABELS.get(column) or column.split(".", 1)[-1].replace("_", " ").replace(".", " ")
-    return f"{name} = {value:g}"
+    shown = LABELS.get(column) or column.split(".", 1)[-1].replace("_", " ").replace(".", " ")
+    return f"{shown} = {value:g}"
 
 
 @contextlib.contextmanager
