@@ -324,6 +324,7 @@ def running_statistics(
     std = np.where(ns > 1, np.sqrt(var), np.nan)
     mlo, mhi = _mean_ci(mean, std, ns, confidence)
     quant, qlo, qhi = (np.empty(ns.size) for _ in range(3))
+    r, s = _order_statistic_ranks(ns, q, confidence)  # every n's ranks at once (as _quantile_ci)
     prefix = np.empty(0)
     prev = 0
     for j, m in enumerate(ns):
@@ -331,7 +332,8 @@ def running_statistics(
         prefix = np.sort(np.concatenate([prefix, np.sort(x[prev:m])]), kind="stable")
         prev = m
         quant[j] = np.quantile(prefix, q)
-        qlo[j], qhi[j] = _quantile_ci(prefix, q, confidence)
+        qlo[j] = prefix[r[j] - 1] if r[j] >= 1 else np.nan
+        qhi[j] = prefix[s[j] - 1] if s[j] <= m else np.nan
     return pd.DataFrame(
         {"n": ns, "mean": mean, "mean_lo": mlo, "mean_hi": mhi, "std": std, "quantile": quant, "q_lo": qlo,
          "q_hi": qhi, "n_missing": n_missing}
@@ -533,13 +535,15 @@ def _profile_interval(
 
 
 def _profile_intervals(
-    x: NDArray, theta: NDArray, nll_hat: float, log_ys: NDArray, confidence: float
+    x: NDArray, theta: NDArray, nll_hat: float, log_ys: NDArray, confidence: float, parameters: bool = True
 ) -> tuple[NDArray, NDArray]:
-    """Profile intervals of θ's coordinates, then of each return level (standardised units):
-    rows (lo, hi), columns θ's coordinates followed by one per return period."""
+    """Profile intervals of θ's coordinates (NaN unless ``parameters``), then of each return
+    level (standardised units): rows (lo, hi), columns θ's coordinates followed by one per
+    return period."""
     out = []
     for i in range(theta.size):
-        out.append(_profile_interval(lambda th: _nll(th, x), theta, nll_hat, i, confidence))
+        nan = (np.nan, np.nan)
+        out.append(_profile_interval(lambda th: _nll(th, x), theta, nll_hat, i, confidence) if parameters else nan)
     for log_y in log_ys:
         w = _to_working(theta, float(log_y))
         f = _make_working_nll(x, float(log_y))
@@ -636,6 +640,7 @@ def fit_extremes(
     intervals: Literal["profile", "bootstrap", "none"] = "profile",
     n_boot: int = 500,
     seed: int = 0,
+    parameter_intervals: bool = True,
 ) -> dict:
     """Maximum-likelihood extreme-value fit of per-instance (block) maxima, with return levels.
 
@@ -655,6 +660,8 @@ def fit_extremes(
     ``"bootstrap"``: parametric-bootstrap percentiles of ``n_boot`` refits of samples drawn from
     the fit (seeded by ``seed``; they cover less than the profile intervals, e.g. 0.90-0.92 for
     Gumbel return levels at n = 100, ``reports/coverage.md``). ``"none"``: NaN.
+    ``parameter_intervals=False`` leaves the parameters' profile intervals NaN (the return
+    levels' are computed all the same; each is its own profile, so they do not change).
 
     Missing values (NaN, ±inf) are dropped and counted. Fewer than :data:`MIN_EXTREMES_N`
     finite values, or values all equal, are not fitted: every number is NaN, ``dist`` is None
@@ -688,7 +695,7 @@ def fit_extremes(
     lo = hi = np.full(k + T.size, np.nan)
     kept = 0
     if intervals == "profile":
-        lo, hi = _profile_intervals(xs, theta, nll_hat, log_ys, confidence)
+        lo, hi = _profile_intervals(xs, theta, nll_hat, log_ys, confidence, parameter_intervals)
     elif intervals == "bootstrap" and n_boot > 0:
         lo, hi, kept = _bootstrap_intervals(xs, theta, kind, log_ys, confidence, n_boot, seed)
     est = _natural(theta, centre, scale, kind)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import style
+from . import labels, style
 
 
 def section(estimates: list[dict[str, Any]], study, table: Callable, save: Callable) -> tuple[str, list[Path]]:
@@ -110,7 +110,7 @@ def _exceedance(ax, estimates: list[dict], study, metric_col: str) -> None:
         ax.errorbar([lv[metric_col].iloc[-1]], [e["pf"]], yerr=[[e["pf"] - lo], [hi - e["pf"]]], fmt="none",
                     ecolor=ax.lines[-1].get_color(), capsize=3, label="pf, 95 % interval")  # fmt: skip
     ax.set_xlabel(f"threshold: {style.label(metric)}")
-    ax.set_ylabel("probability of exceedance")
+    ax.set_ylabel("probability of exceedance per pass [–]")
     ax.set_title("Exceedance from the subset levels", fontsize="medium")
     ax.legend(fontsize="small")
 
@@ -126,11 +126,50 @@ def _fragility_figure(estimates: list[dict], study, save: Callable) -> Path:
         ax.fill_between(x, np.maximum(lo, 1e-300), hi, alpha=0.25, label="95 % interval")
         ax.semilogy(x, np.where(pf > 0, pf, np.nan), "o-", label="pf")
         ax.set_xlabel(style.label(key))
-        ax.set_ylabel("failure probability pf")
+        ax.set_ylabel("failure probability pf per pass [–]")
         ax.set_title("Fragility", fontsize="medium")
         ax.legend(fontsize="small")
         return save(fig, "reliability_fragility")
 
 
 def _label(e: dict, study) -> str:
-    return ", ".join(f"{k} = {v:g}" for k, v in e["point"].items()) if e["point"] else study.name
+    return ", ".join(labels.value_text(k, v, study) for k, v in e["point"].items()) if e["point"] else study.name
+
+
+def headline(estimates: list[dict[str, Any]], study) -> str:
+    """The report's opening answer (Markdown): per grid point pf with its interval, β, the
+    coefficient of variation, the risk per year where the study gives passes per year, and
+    whether the estimate converged where the run records it."""
+    limits = "; ".join(f"{labels.metric_name(lim.metric)} (`{lim.metric}`) > {_threshold(lim)}"
+                       for lim in study.reliability.limits)  # fmt: skip
+    lines = [f"**The question.** The probability of failure, {limits}, of one pass over the defect "
+             f"({study.reliability.method} method).", "", "**The answers:**", ""]  # fmt: skip
+    for e in estimates:
+        lo, hi = e["pf_ci95"]
+        where = f"at {_label(e, study)}: " if e["point"] else ""
+        text = (
+            f"- {where}pf = {e['pf']:.3g} [95 %: {lo:.3g}, {hi:.3g}] per pass, β = {e['beta']:.3g}, CoV {e['cov']:.2g}"
+        )
+        if "per_year" in e:
+            y = e["per_year"]
+            ylo, yhi = y["p_exceed_year_ci95"]
+            text += f"; per year ({y['passes_per_year']:g} passes): {y['p_exceed_year']:.3g} [{ylo:.3g}, {yhi:.3g}]"
+        if "converged" in e:
+            text += "; converged" if e["converged"] else "; **not converged**"
+        lines.append(text + ".")
+    return "\n".join(lines)
+
+
+CAPTIONS = {
+    "reliability_exceedance": "Probability that the metric exceeds a threshold, per pass, from the subset "
+    "levels: each point is a level's threshold with the product of the conditional probabilities up to it; "
+    "the last point is pf at the limit, with its 95 % interval (bar).",
+    "reliability_fragility": "Failure probability pf per pass against the swept input (log axis), with its 95 % "
+    "interval (band): where the band is wide, the estimate there is uncertain.",
+}
+"""What each figure of the section shows and how to read it."""
+
+
+def caption(stem: str) -> str:
+    """The caption of the section's figure ``stem``."""
+    return CAPTIONS.get(stem, "")
