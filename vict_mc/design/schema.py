@@ -60,8 +60,11 @@ PARAM_SECTIONS: dict[str, type] = {
 """The parameter sections and the dataclass each one builds."""
 STUDY_KEYS = ("name", "seed", "description", "instances", "design", "chunk_size", "max_hours")
 SECTIONS = ("study", *PARAM_SECTIONS, "irregularity", "sweep", "report", "reliability")
-REPORT_KEYS = ("figure", "x", "y", "xscale", "caption", "channel", "window_ms", "limits", "metrics", "claim", "summary")
+REPORT_KEYS = ("figure", "x", "y", "xscale", "caption", "channel", "window_ms", "limits", "metrics", "claim", "summary",
+               "width")  # fmt: skip
 """``[report]``: how `vict-mc report` and `vict-mc figures` present the run (vict_mc.reporting.report)."""
+WIDTHS = ("single", "one-and-a-half", "double")
+"""``[report] width``: the journal column width of a `vict-mc figures` figure (vict_mc.reporting.style.WIDTHS)."""
 SUMMARIES = {"sweep": ("trend", "crossing", "minimum", "change"), "histories": ("peaks", "ratio")}
 """``[report] summary``: the numbers `vict-mc figures` states under a figure (vict_mc.reporting.figures)."""
 PRESET_KIND = {"vehicle": "vehicles", "track": "tracks"}
@@ -311,6 +314,8 @@ def _report_section(table: dict, path: Path) -> dict:
     for i, name in enumerate(summary if isinstance(summary, list) else [summary]):
         if name not in kinds:
             raise _unknown(path, f"report.summary[{i}]", str(name), kinds)
+    if table.get("width", "single") not in WIDTHS:
+        raise StudyError(path, "report.width", f"expected one of {list(WIDTHS)}, got {table['width']!r}")
     if not isinstance(table.get("claim", ""), str):
         raise StudyError(path, "report.claim", f"expected text, got {table['claim']!r}")
     chosen = table.get("metrics", [])

@@ -59,6 +59,8 @@ REPORT_TEXT = {
     "limits": "Limit levels to mark on the report's figures: a table `metric = [level, ...]`.",
     "metrics": "Which metrics the report presents (default: all of its summary metrics).",
     "claim": "What the paper states about this figure, printed beside the regenerated one.",
+    "width": "The column width of a `vict-mc figures` figure: `single` (90 mm), `one-and-a-half` (140 mm) or "
+    "`double` (190 mm), Elsevier's artwork sizes; its PNG (300 dpi) and vector PDF (fonts embedded) have it.",
     "summary": "The numbers stated under a figure: for `sweep` any of "
     + ", ".join(f"`{s}`" for s in schema.SUMMARIES["sweep"])
     + "; for `histories` any of "
@@ -217,6 +219,7 @@ def all_keys() -> list[Key]:
     ]
     out += _plain("report", REPORT_TEXT, schema.REPORT_KEYS, {
         "figure": "`'sweep'`", "xscale": "`'linear'`", "summary": "`trend` / `peaks`", "metrics": "all",
+        "width": "`'single'`",
     })  # fmt: skip
     return out
 

@@ -24,7 +24,7 @@ from ..design.study import Study, load_study
 from ..engine.metrics import lowpass_zero_phase
 from ..model.assembly import assemble
 from ..running import results, runner
-from . import style
+from . import labels, style
 
 
 def run_study(study: Study, out: Path, restart: bool = False) -> Path:
@@ -34,29 +34,45 @@ def run_study(study: Study, out: Path, restart: bool = False) -> Path:
     return run_dir
 
 
+MARKERS = ("o", "s", "^", "v", "D")
+"""Markers of the metrics of one panel, in order (colour tells them apart too)."""
+
+
+def _width(study: Study) -> float:
+    """The figure's width: ``[report] width`` (``single``, ``one-and-a-half`` or ``double`` column)."""
+    return style.WIDTHS[study.report.get("width", "single")]
+
+
 def sweep_figure(study: Study, df: pd.DataFrame, stem: Path) -> pd.DataFrame:
+    """Metrics ``y`` against the swept input ``x``, one panel per unit; every y axis from zero
+    (a change of a few per cent reads as one)."""
     rep = study.report
     x, ys = rep["x"], list(rep["y"])
     ok = df[results.has_metrics(df["status"])]
     grouped = ok.groupby(x)[ys]
     mean, lo, hi = grouped.mean(), grouped.quantile(0.05), grouped.quantile(0.95)
+    qx = labels.quantity(x, study)
+    xs = qx.value(mean.index.to_numpy(dtype=float))
     panels = _panels(ys)  # one axis per unit: never two units on one axis
-    aspect = 0.75 if len(panels) == 1 else 0.45 * len(panels)
-    with style.figure(aspect=aspect, nrows=len(panels), sharex=True) as (fig, axes):
+    aspect = 0.75 if len(panels) == 1 else 0.55 * len(panels)
+    with style.figure(width=_width(study), aspect=aspect, nrows=len(panels), sharex=True) as (fig, axes):
         axes = np.atleast_1d(axes)
         for ax, (ylabel, names) in zip(axes, panels, strict=True):
-            for y, name in names:
-                color = style.OKABE_ITO[ys.index(y)]
-                ax.plot(mean.index, mean[y], "o-", color=color, label=name)
+            for i, (y, name) in enumerate(names):
+                color = style.color(y, style.OKABE_ITO[2 + ys.index(y) % 6])
+                marker = {"p1_kN": "o", "p2_kN": "s"}.get(y, MARKERS[i % len(MARKERS)])  # P1 and P2 as everywhere
+                ax.plot(xs, mean[y], "-", marker=marker, color=color, label=name, gid=y)
                 if study.replicates > 1:
-                    ax.fill_between(mean.index, lo[y], hi[y], color=color, alpha=0.25, lw=0)
+                    ax.fill_between(xs, lo[y], hi[y], color=color, alpha=0.25, lw=0, gid=y)
             ax.set_ylabel(ylabel)
+            if float(np.nanmin(lo[[y for y, _ in names]].to_numpy())) >= 0:
+                ax.set_ylim(bottom=0)
             if len(names) > 1:
                 ax.legend()
             ax.set_xscale(rep.get("xscale", "linear"))
         if rep.get("xscale") == "log":
             style.log_ticks(axes[-1])
-        axes[-1].set_xlabel(style.label(x))
+        axes[-1].set_xlabel(qx.label)
         style.save(fig, stem)
     table = mean.add_suffix("_mean").join(lo.add_suffix("_q05")).join(hi.add_suffix("_q95")).reset_index()
     table.to_csv(stem.with_suffix(".csv"), index=False)
@@ -68,14 +84,14 @@ def _panels(ys: list[str]) -> list[tuple[str, list[tuple[str, str]]]]:
     Columns sharing a unit share an axis labelled with it ("force [kN]" for forces)."""
     groups: dict[str, list[tuple[str, str]]] = {}
     for y in ys:
-        name, _, unit = style.label(y).rpartition(" [")
-        groups.setdefault(unit.rstrip("]") if name else "", []).append((y, name or style.label(y)))
+        q = labels.quantity(y)
+        groups.setdefault(q.unit, []).append((y, q.name))
     out = []
     for unit, names in groups.items():
         if len(names) == 1:
-            out.append((style.label(names[0][0]), names))
+            out.append((labels.label(names[0][0]), names))
         else:
-            what = "force" if unit in ("kN", "N") else "value"
+            what = "force" if unit == "kN" else "acceleration" if unit == "g" else "value"
             out.append((f"{what} [{unit}]", [(y, n.removesuffix(" force")) for y, n in names]))
     return out
 
@@ -85,7 +101,44 @@ def _t_ref(study: Study, i: int) -> float:
     return m.passages[0].travel_m / m.v if m.passages else 0.0
 
 
+FORCE_STYLES = (
+    ("-", "None", "wheel/rail force"),
+    ("--", "None", "low-pass filtered (the P2 filter)"),
+    (":", "None", "P2 (the filtered force's peak)"),
+    ("None", "v", "P1 (the first contact peak)"),
+)
+"""How a force history is drawn, (line style, marker, what it is): one legend entry each."""
+
+
+ACC_CUTOFF_HZ = 100.0
+"""Cut-off of the low-pass line drawn over an acceleration history [Hz] (the P2 filter's: the
+wheel's passage, without the rail's own vibration above it)."""
+
+
+ACC_STYLES = (("-", "None", "as recorded (thin)", 0.25),
+              ("-", "None", f"low-pass filtered, {ACC_CUTOFF_HZ:g} Hz (bold)", 1.2))  # fmt: skip
+"""How an acceleration history is drawn: the trace as recorded (its rail vibration near 1 kHz
+makes a band over a passage of 100 ms and more) and its low-pass line."""
+
+
+def _style_legend(fig, styles) -> None:
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color="k" if ls == "-" else style.GREY, ls=ls, marker=mk, ms=4, lw=lw[0] if lw else 1)
+               for ls, mk, _, *lw in styles]  # fmt: skip
+    fig.legend(handles, [what for _, _, what, *_ in styles], loc="outside upper center", ncols=2, fontsize=6.5)
+
+
+def _channel_quantity(ch: str):
+    return labels.quantity(ch, table="histories")
+
+
 def history_figure(study: Study, df: pd.DataFrame, hist: pd.DataFrame, stem: Path) -> pd.DataFrame:
+    """The history ``channel`` (or channels, one panel each) of every instance against the time
+    since wheelset 1 reached the first discrete defect; each channel in its registry unit
+    (accelerations in g, deflections in mm). A force channel also shows its low-pass filtered
+    force (the P2 filter), P2 and P1, with a legend for those line styles; an acceleration is
+    drawn thin over its low-pass envelope, so that a trace of many cycles stays readable."""
     rep = study.report
     channels = rep["channel"] if isinstance(rep["channel"], list) else [rep["channel"]]
     lo_ms, hi_ms = rep.get("window_ms", [-math.inf, math.inf])
@@ -93,32 +146,46 @@ def history_figure(study: Study, df: pd.DataFrame, hist: pd.DataFrame, stem: Pat
     case = study.case()
     opts = case.metrics
     rows = []
-    with style.figure(aspect=0.45 * len(channels) + 0.3, nrows=len(channels), sharex=True) as (fig, axes):
+    forces = any(ch.startswith("force_") for ch in channels)
+    with style.figure(width=_width(study), aspect=0.45 * len(channels) + 0.3 + 0.1 * forces, nrows=len(channels),
+                      sharex=True) as (fig, axes):  # fmt: skip
         axes = np.atleast_1d(axes)
-        for i, g in hist.groupby("instance"):
+        for k, (i, g) in enumerate(hist.groupby("instance")):
             t = (g["t_s"].to_numpy() - _t_ref(study, i)) * 1e3
             keep = (t >= lo_ms) & (t <= hi_ms)
             value = df.loc[df["instance"] == i, label_col].iloc[0] if label_col else i
-            name = style.value_label(label_col, value) if label_col else f"instance {i}"
+            name = style.value_label(label_col, value, study) if label_col else f"instance {i}"
+            colour = style.OKABE_ITO[k % len(style.OKABE_ITO)]
             for ax, ch in zip(axes, channels, strict=True):
-                scale = 1e3 if ch.startswith("rail_disp_m") else 1.0  # show deflections in mm
-                line = ax.plot(t[keep], scale * g[ch].to_numpy()[keep], label=name)[0]
+                q = _channel_quantity(ch)
+                ax.set_ylabel(q.label)
+                y = q.value(g[ch].to_numpy())
                 rows.append({"instance": i, "channel": ch, "max": float(np.max(g[ch].to_numpy()[keep]))})
+                dt = float(np.diff(g["t_s"].to_numpy()).mean()) if len(t) > 1 else math.nan
+                if "_acc" in ch and len(t) > 1:  # a thin trace as recorded under its low-pass line
+                    ax.plot(t[keep], y[keep], "-", color=colour, lw=0.25, alpha=0.5)
+                    low = lowpass_zero_phase(y, dt, ACC_CUTOFF_HZ, 4)
+                    ax.plot(t[keep], low[keep], "-", color=colour, lw=1.2, label=name)
+                    continue
+                ax.plot(t[keep], y[keep], "-", color=colour, label=name)
                 if ch.startswith("force_") and len(t) > 1:
-                    dt = float(np.diff(g["t_s"].to_numpy()).mean())
                     low = lowpass_zero_phase(g[ch].to_numpy() * 1e3, dt, opts.p2_cutoff_hz, opts.p2_filter_order) / 1e3
-                    ax.plot(t[keep], low[keep], "--", color=line.get_color(), lw=0.6)
+                    ax.plot(t[keep], low[keep], "--", color=colour, lw=0.6)
                     sel = df["instance"] == i
                     p1_ms = df.loc[sel, "p1_time_ms"].iloc[0] if "p1_time_ms" in df else math.nan
                     if math.isfinite(p1_ms):  # P1 where it happens
-                        ax.plot([p1_ms], [df.loc[sel, "p1_kN"].iloc[0]], "v", color=line.get_color(), ms=3)
-                    ax.axhline(df.loc[sel, "p2_kN"].iloc[0], color=line.get_color(), lw=0.4, ls=":")
-                base = ch.rsplit("_p", 1)[0] if ch.startswith(("rail_", "sleeper_", "ballast_")) else ch
-                unit = "mm" if ch.startswith("rail_disp_m") else None
-                ax.set_ylabel(f"{style.LABELS.get(base, base)} [mm]" if unit else style.label(base))
+                        ax.plot([p1_ms], [df.loc[sel, "p1_kN"].iloc[0]], "v", color=colour, ms=3)
+                    ax.axhline(df.loc[sel, "p2_kN"].iloc[0], color=colour, lw=0.4, ls=":")
         defect = any(getattr(x, "discrete", False) for x in case.irregularities)
         axes[-1].set_xlabel("time since wheelset 1 reached the defect [ms]" if defect else "time [ms]")
-        axes[-1].legend(ncols=2 if len(axes[-1].get_lines()) > 8 else 1, fontsize=6)  # the last panel: the most room
+        if forces:  # one column at the top right, where the forces have fallen back
+            axes[-1].legend(loc="upper right", fontsize=6.5)
+        else:
+            axes[-1].legend(ncols=2 if len(df) > 4 else 1)  # the last panel: the most room
+        if forces:
+            _style_legend(fig, FORCE_STYLES)
+        elif any("_acc" in ch for ch in channels):
+            _style_legend(fig, ACC_STYLES)
         style.save(fig, stem)
     table = pd.DataFrame(rows)
     table.to_csv(stem.with_suffix(".csv"), index=False)
@@ -128,54 +195,74 @@ def history_figure(study: Study, df: pd.DataFrame, hist: pd.DataFrame, stem: Pat
 # ---- what each figure shows, in numbers: the study's [report] summary ----
 
 
+def _metric(col: str) -> tuple[str, str]:
+    """A table column's metric name and unit: ``p2_kN_mean`` -> ("P2 force", "kN")."""
+    q = labels.quantity(col.removesuffix("_mean"))
+    return q.name, q.unit
+
+
+def _at(study: Study, x: str, value: float) -> str:
+    """``x = value`` in words: ``unsprung mass per axle = 3500 kg``."""
+    return f"{labels.quantity(x, study).name} = {labels.value_text(x, value, study)}"
+
+
 def _monotone(t: pd.DataFrame, col: str) -> str:
     d = np.diff(t[col].to_numpy())
     trend = "rises monotonically" if np.all(d > 0) else "falls monotonically" if np.all(d < 0) else "is not monotonic"
-    return f"{col.removesuffix('_mean')} {trend}, {t[col].iloc[0]:.4g} to {t[col].iloc[-1]:.4g}"
+    name, unit = _metric(col)
+    return f"{name} {trend}, {t[col].iloc[0]:.4g} to {t[col].iloc[-1]:.4g} {unit}"
 
 
-def _trend(t: pd.DataFrame, x: str, ys: list[str]) -> str:
+def _trend(study: Study, t: pd.DataFrame, x: str, ys: list[str]) -> str:
     return "; ".join(_monotone(t, f"{y}_mean") for y in ys) + "."
 
 
-def _crossing(t: pd.DataFrame, x: str, ys: list[str]) -> str:
+def _crossing(study: Study, t: pd.DataFrame, x: str, ys: list[str]) -> str:
     """Where the second y first exceeds the first (interpolated), and their growth rates' ratio."""
     a, b = (t[f"{y}_mean"].to_numpy() for y in ys[:2])
+    first, second = (labels.metric_name(y) for y in ys[:2])
     xs, gap = t[x].to_numpy(dtype=float), b - a
     up = np.flatnonzero((gap[:-1] <= 0) & (gap[1:] > 0))
     if len(up):
         i = up[0]
         at = xs[i] + (xs[i + 1] - xs[i]) * -gap[i] / (gap[i + 1] - gap[i])
-        cross = f"{ys[1]} exceeds {ys[0]} from {x} = {xs[i + 1]:g} on the grid (crossing at about {at:.4g})"
+        cross = (f"{second} exceeds {first} from {_at(study, x, xs[i + 1])} on the grid (crossing at about "
+                 f"{labels.value_text(x, at, study)})")  # fmt: skip
     else:
-        cross = f"{ys[1]} exceeds {ys[0]} at every {x}" if gap[0] > 0 else f"{ys[1]} stays below {ys[0]}"
+        name = labels.quantity(x, study).name
+        cross = f"{second} exceeds {first} at every {name}" if gap[0] > 0 else f"{second} stays below {first}"
     slope = np.polyfit(xs, b, 1)[0] / np.polyfit(xs, a, 1)[0]
-    return f"{cross}; {ys[1]} grows {slope:.2g}x as fast as {ys[0]} (linear fits)."
+    return f"{cross}; {second} grows {slope:.2g}x as fast as {first} (linear fits)."
 
 
-def _minimum(t: pd.DataFrame, x: str, ys: list[str]) -> str:
-    return "; ".join(f"{y} is lowest at {x} = {t[x].iloc[int(t[f'{y}_mean'].idxmin())]:g}" for y in ys) + "."
+def _minimum(study: Study, t: pd.DataFrame, x: str, ys: list[str]) -> str:
+    return "; ".join(f"{labels.metric_name(y)} is lowest at {_at(study, x, t[x].iloc[int(t[f'{y}_mean'].idxmin())])}"
+                     for y in ys) + "."  # fmt: skip
 
 
-def _change(t: pd.DataFrame, x: str, ys: list[str]) -> str:
+def _change(study: Study, t: pd.DataFrame, x: str, ys: list[str]) -> str:
     def pct(y: str) -> str:
         v = t[f"{y}_mean"]
-        return f"{y} changes by {100 * (v.iloc[-1] / v.iloc[0] - 1):+.1f} %"
+        return f"{labels.metric_name(y)} changes by {100 * (v.iloc[-1] / v.iloc[0] - 1):+.1f} %"
 
-    return f"from {x} = {t[x].iloc[0]:g} to {t[x].iloc[-1]:g}: " + ", ".join(pct(y) for y in ys) + "."
-
-
-def _peaks(t: pd.DataFrame) -> str:
-    per = t.groupby("channel")["max"]
-    return "; ".join(f"{ch}: peak {v.min():.4g} to {v.max():.4g}" for ch, v in per) + "."
+    return (f"from {_at(study, x, t[x].iloc[0])} to {labels.value_text(x, t[x].iloc[-1], study)}: "
+            + ", ".join(pct(y) for y in ys) + ".")  # fmt: skip
 
 
-def _ratio(t: pd.DataFrame) -> str:
+def _peaks(study: Study, t: pd.DataFrame) -> str:
+    parts = []
+    for ch, v in t.groupby("channel")["max"]:
+        q = labels.quantity(ch, table="histories")
+        parts.append(f"{q.name}: peak {q.value(v.min()):.4g} to {q.value(v.max()):.4g} {q.unit}")
+    return "; ".join(parts) + "."
+
+
+def _ratio(study: Study, t: pd.DataFrame) -> str:
     """Each channel's peak in the last instance against the first."""
     parts = []
     for ch, g in t.groupby("channel", sort=False):
         v = g["max"].to_numpy()
-        parts.append(f"{ch} peak {100 * (v[-1] / v[0] - 1):+.0f} %")
+        parts.append(f"{labels.quantity(ch, table='histories').name} peak {100 * (v[-1] / v[0] - 1):+.0f} %")
     return "last instance against the first: " + ", ".join(parts) + "."
 
 
@@ -191,8 +278,8 @@ def summary_text(study: Study, table: pd.DataFrame) -> str:
     names = rep.get("summary", "trend" if rep.get("figure", "sweep") == "sweep" else "peaks")
     names = names if isinstance(names, list) else [names]
     if rep.get("figure", "sweep") == "histories":
-        return " ".join(HISTORY_SUMMARIES[n](table) for n in names)
-    return " ".join(SWEEP_SUMMARIES[n](table, rep["x"], list(rep["y"])) for n in names)
+        return " ".join(HISTORY_SUMMARIES[n](study, table) for n in names)
+    return " ".join(SWEEP_SUMMARIES[n](study, table, rep["x"], list(rep["y"])) for n in names)
 
 
 def figure_set(folder: Path, out: Path, progress: Callable[[str], None] = print, restart: bool = False) -> Path:
