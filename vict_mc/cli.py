@@ -175,7 +175,7 @@ def _validate(args) -> int:
     n = study.n_instances
     print(f"study {study.name!r} ({args.study}): valid")
     print(f"  instances {n} ({len(study.points())} grid points x {study.per_point}), design {study.design}")
-    print(f"  random inputs: {', '.join(study.random) or 'none'}")
+    _print_random_inputs(study)
     print(f"  chunks {-(-n // chunk)} of <= {chunk}, ~{est['memory_per_instance_MB'] * chunk:.0f} MB each")
     print(f"  first instance: {first.ndof} DOF ({first.N} sleepers, {first.K} modes), dt {first.dt:.3e} s, "
           f"{first.n_steps} steps")  # fmt: skip
@@ -194,6 +194,20 @@ def _validate(args) -> int:
     return 0
 
 
+def _print_random_inputs(study) -> None:
+    """Every random input with its coordinates of u and its distribution (``vict-mc validate``)."""
+    from .design.random_inputs import random_inputs
+
+    rows = random_inputs(study)
+    if not rows:
+        print("  random inputs: none")
+        return
+    print(f"  random inputs ({len(rows)}; u of {study.layout(0).d} coordinates):")
+    width = max(len(r["input"]) for r in rows)
+    for r in rows:
+        print(f"    {r['input']:<{width}}  {r['u']:<14} {r['distribution']}")
+
+
 def _rerun(args) -> int:
     from .running import rerun
 
@@ -209,14 +223,17 @@ def _figures(args) -> int:
 
 
 def _report(args) -> int:
-    from .reporting.report import make_report
+    from .reporting.report import make_report, unfinished
 
     t0 = time.perf_counter()
 
     def done(section: str) -> None:
         print(f"  {time.perf_counter() - t0:5.1f} s  {section}", file=sys.stderr, flush=True)
 
-    print(f"report -> {make_report(args.run_dir, args.out, progress=None if args.quiet else done)}")
+    path = make_report(args.run_dir, args.out, progress=None if args.quiet else done)
+    print(f"report -> {path}")
+    for note in unfinished(args.run_dir):  # the report says it too, in its first lines
+        print(f"vict-mc: warning: {note}", file=sys.stderr)
     return 0
 
 
