@@ -1,5 +1,7 @@
 """`vict-mc report` on a small real run: every file, and an HTML page a browser opens."""
 
+import json
+import re
 import shutil
 import subprocess
 import textwrap
@@ -12,6 +14,7 @@ from scipy import stats as sps
 
 from vict_mc.cli import main
 from vict_mc.numerics import stats
+from vict_mc.reporting import figcheck
 
 STUDY = """
 [study]
@@ -47,11 +50,10 @@ def report_dir(tmp_path_factory):
 
 
 def test_every_file_is_written(report_dir):
-    for name in ("report.md", "report.html", "summary.csv", "exceedance.csv", "return_levels.csv",
+    for name in ("report.md", "report.html", "summary.csv", "exceedance.csv", "return_levels.csv", "along_rail.csv",
                  "sensitivity_p1_kN.csv", "sensitivity_p2_kN.csv", "convergence_p2_kN.csv"):  # fmt: skip
         assert (report_dir / name).stat().st_size > 0, name
-    for stem in ("distribution_p1_kN", "distribution_p2_kN", "exceedance_p2_kN", "convergence_p1_kN",
-                 "extremes_p2_kN", "tornado_p2_kN", "scatter_p1_kN"):  # fmt: skip
+    for stem in ("distributions", "exceedance", "convergence", "extremes", "tornado", "scatter", "along_rail"):
         assert (report_dir / f"{stem}.png").stat().st_size > 0 and (report_dir / f"{stem}.pdf").exists(), stem
 
 
@@ -85,7 +87,7 @@ def test_html_opens_in_headless_chromium(report_dir):
     url = (report_dir / "report.html").resolve().as_uri()
     res = subprocess.run([exe, *flags, "--dump-dom", url], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert "Report: rep" in res.stdout and res.stdout.count("<img") >= 10
+    assert "Report: rep" in res.stdout and res.stdout.count("<img") >= 7
     console = [line for line in res.stderr.splitlines() if "CONSOLE" in line or "Uncaught" in line]
     assert not console, console
 
@@ -114,8 +116,11 @@ def test_sweep_reports_every_metric_with_bands(tmp_path):
     assert main(["report", str(tmp_path / "run"), "--out", str(tmp_path / "report")]) == 0
     s = pd.read_csv(tmp_path / "report" / "sweep_summary.csv")
     assert sorted(set(s["vehicle.speed_kmh"])) == [40, 100] and (s["n"] == 4).all()
-    for metric in ("p1_kN", "p2_kN", "rail_accel_max_g", "subgrade_force_max_kN"):
-        assert (tmp_path / "report" / f"sweep_{metric}.png").exists(), metric
+    for group in ("forces", "accelerations", "deflections", "times"):  # one figure a metric group
+        assert (tmp_path / "report" / f"sweep_{group}.png").exists(), group
+    shown = figcheck.read(tmp_path / "report" / "sweep_forces.png")
+    assert {"P1 force", "P2 force", "peak subgrade force"} <= set(shown["legends"][0]["texts"])
+    assert not list((tmp_path / "report").glob("sweep_*_kN.png"))  # no figure a metric
     p2 = s[s["metric"] == "p2_kN"].set_index("vehicle.speed_kmh")["mean"]
     assert p2[100] > p2[40]
 
@@ -128,12 +133,16 @@ def test_a_study_without_random_inputs_reports_its_cases_not_statistics_over_the
     assert main(["run", str(root / "studies" / "quickstart.toml"), "--out", str(tmp_path / "run"), "--quiet"]) == 0
     assert main(["report", str(tmp_path / "run"), "--out", str(tmp_path / "report"), "--quiet"]) == 0
     text = (tmp_path / "report" / "report.md").read_text()
-    assert "## Every instance" in text and "## Distributions" not in text and "## Sensitivity" not in text
-    assert "## Summary of every metric" not in text and "One instance a grid point" in text
+    assert "## Every case" in text and "## Distributions" not in text and "## Sensitivity" not in text
+    assert "## Every metric" not in text and "## Against the swept inputs" not in text  # one compact table
+    assert "No input is random" in text.split("## Contents")[0]  # said in the headline
     cases = pd.read_csv(tmp_path / "report" / "instances.csv")
     stored = pd.read_parquet(tmp_path / "run" / "instances.parquet").sort_values("instance")
     np.testing.assert_array_equal(cases["p2_kN"].round(3), stored["p2_kN"].round(3))  # the table's 4 digits
-    assert (tmp_path / "report" / "sleepers_rail_seat_force_max_kN.png").exists()
+    assert (tmp_path / "report" / "along_rail.png").exists()
+    pngs = sorted(p.name for p in (tmp_path / "report").glob("*.png"))
+    assert pngs == ["along_rail.png", "sweep_accelerations.png", "sweep_deflections.png", "sweep_forces.png",
+                    "sweep_times.png"]  # 5 figures, not one of 2 points a metric  # fmt: skip
 
 
 # ---------------------------------------------------------------- a synthetic run (no simulation)
@@ -163,9 +172,13 @@ FAILED = {0: "diverged at t = 0.012000 s (step 240)", 1: "diverged at t = 0.0200
 
 
 def _quick_save(fig, stem):
-    """style.save at 10 dpi and without the PDF: these tests check numbers, not figures."""
+    """style.save at 10 dpi and without the PDF: these tests check numbers, not figures (what the
+    figure shows is in ``stem.json``)."""
+    from vict_mc.reporting import style
+
     fig.savefig(stem.with_suffix(".png"), dpi=10)
     stem.with_suffix(".pdf").touch()
+    stem.with_suffix(".json").write_text(json.dumps(style.describe(fig)))
 
 
 def _synthetic_run(
@@ -205,7 +218,7 @@ def _synthetic_run(
     df.loc[5, "p2_kN"], df.loc[6, "p1_kN"] = np.nan, np.inf
     monkeypatch.setattr(report, "load_run", lambda run_dir: (study, df))
     monkeypatch.setattr(report.style, "save", _quick_save)
-    report.make_report(tmp_path / "run", tmp_path / "report")
+    report.make_report(tmp_path / "run", tmp_path / "report", workers=1)
     return tmp_path / "report", study, df
 
 
@@ -230,8 +243,13 @@ def test_report_headline_quantile_intervals_are_the_order_statistic_ones(synthet
     shown = pd.read_csv(out / "summary_quantile_intervals.csv").set_index("metric")
     x = _used(df, "p2_kN")
     s = stats.summary(pd.DataFrame({"m": x}), ["m"]).loc["m"]
+
+    def f(v):  # a bound the sample cannot give is a dash, not "nan"
+        return f"{v:.4g}" if np.isfinite(v) else "–"
+
     for q in ("q0.5", "q0.9", "q0.95"):
-        assert shown.loc["p2_kN", q] == f"{s[q]:.4g} [{s[q + '_lo']:.4g}, {s[q + '_hi']:.4g}]"
+        assert shown.loc["p2_kN", q] == f"{f(s[q])} [{f(s[q + '_lo'])}, {f(s[q + '_hi'])}]"
+    assert shown.loc["p2_kN", "q0.95"].endswith("–]")  # 58 values cannot bound the 95 % quantile from above
     # order statistics: the bounds are observations (the percentile bootstrap's are not, in general)
     lo, hi = (float(b) for b in shown.loc["p2_kN", "q0.9"].split("[")[1].rstrip("]").split(","))
     assert np.min(np.abs(x - lo)) <= 5e-4 * abs(lo) and np.min(np.abs(x - hi)) <= 5e-4 * abs(hi)
@@ -265,7 +283,7 @@ def test_report_counts_failed_and_warned_instances_beside_every_estimate(synthet
 def test_report_survives_non_finite_metrics_in_ok_rows(synthetic):
     out, _, df = synthetic
     md = (out / "report.md").read_text()
-    assert "Non-finite values dropped: p1_kN 1, p2_kN 1" in md
+    assert "Non-finite values left out: P1 force (`p1_kN`) 1, P2 force (`p2_kN`) 1" in md
     summ = pd.read_csv(out / "summary.csv").set_index("metric")
     assert np.isfinite(summ.loc["p1_kN", ["mean", "max", "q0.5"]]).all()
     assert summ.loc["p1_kN", "mean"] == pytest.approx(_used(df, "p1_kN").mean())
@@ -306,13 +324,18 @@ def test_report_sobol_drops_incomplete_groups_and_says_what_is_shared(tmp_path, 
 def test_report_metrics_choose_what_gets_distributions_extremes_and_sensitivity(tmp_path, monkeypatch):
     for sub in ("a", "b"):
         (tmp_path / sub).mkdir()
+
+    def shown(out, stem):  # the x axis labels of the figure's panels
+        return [ax["x"]["label"] for ax in json.loads((out / f"{stem}.json").read_text())["axes"]]
+
     out, _, _ = _synthetic_run(tmp_path / "a", monkeypatch, instances=32)
-    assert (out / "distribution_p2_kN.png").exists()
+    assert "P2 force [kN]" in shown(out, "distributions")
     chosen = 'metrics = ["force_max_kN"]\n'
     out, study, _ = _synthetic_run(tmp_path / "b", monkeypatch, instances=32, report_lines=chosen)
     assert study.report["metrics"] == ["force_max_kN"]
-    assert (out / "distribution_force_max_kN.png").exists() and (out / "extremes_force_max_kN.png").exists()
-    assert not (out / "distribution_p2_kN.png").exists() and not (out / "sensitivity_p2_kN.csv").exists()
+    assert shown(out, "distributions") == ["peak wheel/rail force [kN]"]
+    assert set(pd.read_csv(out / "return_levels.csv")["metric"]) == {"force_max_kN"}
+    assert not (out / "sensitivity_p2_kN.csv").exists() and (out / "sensitivity_force_max_kN.csv").exists()
     assert "p2_kN" in pd.read_csv(out / "summary.csv")["metric"].tolist()  # the summary keeps every metric
 
 
@@ -365,4 +388,130 @@ def test_sensitivity_of_the_rail_seat_force_takes_the_governing_sleepers_own_inp
     assert not any(c.startswith("governing.") for c in pd.read_csv(out / "sensitivity_p2_kN.csv")["input"])
     text = (out / "report.md").read_text()
     assert "governing sleeper's own inputs" in text and "`governing.Kp_N_m`" in text
-    assert (out / "tornado_local_rail_seat_force_max_kN.png").exists()
+    panels = json.loads((out / "tornado.json").read_text())["axes"]
+    assert panels[-1]["x"]["label"] == "partial rank correlation with peak rail-seat force, any sleeper [–]"
+    assert "governing sleeper's pad stiffness" in panels[-1]["y"]["ticks"]
+
+
+# ---------------------------------------------------------------- what a reader meets first
+
+
+def test_the_report_opens_with_the_question_and_its_answers_with_intervals(report_dir):
+    """Before the contents: what the study asks, P1's and P2's median and 99 % quantile with the
+    order-statistic intervals of the summary, and the exceedance of every [report] limits value."""
+    md = (report_dir / "report.md").read_text()
+    head = md.split("## Contents")[0]
+    assert "**The question.**" in head and "**The answers**" in head and "**The run.** 24 instances" in head
+    full = pd.read_csv(report_dir / "summary_with_intervals.csv").set_index("metric")
+    for m in ("p1_kN", "p2_kN"):
+        r = full.loc[m]
+        assert f"{r['q0.5']:.4g} [{r['q0.5_lo']:.4g}, {r['q0.5_hi']:.4g}]" in head, m
+    e = pd.read_csv(report_dir / "exceedance.csv")
+    cp = e[(e["method"] == "clopper-pearson") & (e["limit"] == 150.0)].iloc[0]
+    assert f"{cp['k']} of {cp['n']}" in head and "per instance" in head
+    assert "99.9 % quantile is not stated" in head  # 24 values cannot bound it
+    sections = re.findall(r"^## (.+)$", md.split("## Contents")[1], flags=re.M)
+    for i, title in enumerate(sections, 1):  # the contents list links every section
+        anchor = re.sub(r"[^a-z0-9]+", "-", title.lower()).strip("-")
+        assert f"{i}. [{title}](#{anchor})" in md and f'id="{anchor}"' in (report_dir / "report.html").read_text()
+
+
+def test_the_along_the_rail_table_is_the_quantiles_of_supports_parquet(report_dir):
+    """along_rail.csv, and reporting.along_rail of vm.open_run(...).supports, are each sleeper's
+    median and 99 % quantile over the ok instances, computed here straight from the Parquet file."""
+    import vict_mc as vm
+    from vict_mc.reporting import along_rail
+
+    sup = pd.read_parquet(report_dir.parent / "run" / "supports.parquet")
+    ok = pd.read_parquet(report_dir.parent / "run" / "instances.parquet").query("status == 'ok'")["instance"]
+    sup = sup[sup["instance"].isin(ok)]
+    table = pd.read_csv(report_dir / "along_rail.csv").set_index("sleeper")
+    for col in ("rail_seat_force_max_kN", "sleeper_displacement_max_mm", "ballast_force_max_kN"):
+        for q in (0.5, 0.99):
+            direct = sup.groupby("sleeper")[col].quantile(q)
+            np.testing.assert_allclose(table[f"{col}_q{q:g}"], direct.loc[table.index], rtol=1e-12)
+    assert (table["n"] == len(ok)).all()
+    api = along_rail(vm.open_run(report_dir.parent / "run").supports, ok).set_index("sleeper")
+    pd.testing.assert_frame_equal(api, table, check_exact=False, rtol=1e-12, check_dtype=False)
+    assert "along_rail.png" in (report_dir / "report.md").read_text()
+
+
+EXTERNAL = re.compile(r"""(?:src|href|action|poster|data)\s*=\s*["']?\s*(?:https?:)?//|url\(\s*["']?\s*(?:https?:)?//"""
+                      r"""|@import|<script|<link""", re.I)  # fmt: skip
+"""Anything that would make a page fetch from elsewhere (or run a script)."""
+
+
+def _external(html: str) -> list[str]:
+    return EXTERNAL.findall(html)
+
+
+def test_no_report_page_loads_anything_from_elsewhere(report_dir):
+    """This report's page and every committed one: no http(s) resource, no script, no link
+    element, no CSS import; the figures are embedded."""
+    html = (report_dir / "report.html").read_text()
+    assert not _external(html) and html.count('src="data:image/png;base64,') >= 7
+    assert _external('<img src="https://example.org/a.png">') and _external("<style>@import url(//x/y.css)</style>")
+    committed = sorted((Path(__file__).resolve().parents[1] / "reports").glob("*/report.html"))
+    assert committed
+    for page in committed:
+        assert not _external(page.read_text()), page
+
+
+def test_an_unfinished_run_is_reported_as_k_of_n_and_not_stratified():
+    from vict_mc.reporting.run_data import Completeness
+
+    done = Completeness(done=144, total=256, chunk_size=16, missing=list(range(9, 16)), design="latin-hypercube")
+    first, second = done.notes()
+    assert first.startswith("Unfinished run: 144 of 256 instances. Chunks 9-15 of 16")
+    assert "not a latin-hypercube design of 144" in second
+    assert Completeness(256, 256, 16).notes() == []
+    assert len(Completeness(144, 256, 16, list(range(9, 16)), "monte-carlo").notes()) == 1  # nothing to unbalance
+
+
+KILLED = """
+[study]
+name = "killed"
+seed = 5
+instances = 6
+design = "latin-hypercube"
+chunk_size = 2
+[vehicle]
+preset = "C62A"
+speed_kmh = { dist = "uniform", low = 60.0, high = 120.0 }
+[track]
+preset = "zhai1997"
+[solver]
+margin_m = 3.0
+[[irregularity]]
+kind = "dipped_joint"
+angle_rad = { dist = "uniform", low = 0.005, high = 0.03 }
+position_m = 1.0
+"""
+
+
+@pytest.mark.slow
+def test_the_report_of_a_killed_run_says_k_of_n_first_and_in_its_exit_message(tmp_path, capsys):
+    """A run killed after its first chunk (of three) keeps 2 of its 6 instances; its report
+    still writes, says "2 of 6 instances" and which chunks are missing in its first lines, and so
+    does `vict-mc report` on stderr."""
+    import os
+    import sys
+
+    from vict_mc import faults
+
+    study = tmp_path / "killed.toml"
+    study.write_text(textwrap.dedent(KILLED))
+    env = {**os.environ, faults.KILL_ENV: "chunk:1"}
+    cmd = [sys.executable, "-m", "vict_mc", "run", str(study), "--out", str(tmp_path / "run"), "--quiet"]
+    proc = subprocess.run([*cmd, "--build-workers", "0"], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and len(pd.read_parquet(tmp_path / "run" / "instances.parquet")) == 2
+    assert main(["report", str(tmp_path / "run"), "--out", str(tmp_path / "report"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "vict-mc: warning: Unfinished run: 2 of 6 instances. Chunks 1-2 of 3" in err
+    assert "not a latin-hypercube design of 2" in err
+    md = (tmp_path / "report" / "report.md").read_text()
+    top = md.splitlines()[:4]
+    assert any("Unfinished run: 2 of 6 instances" in line for line in top), top
+    assert "**The run.** 2 of 6 instances (unfinished)" in md
+    html = (tmp_path / "report" / "report.html").read_text()
+    assert html.index("Unfinished run: 2 of 6 instances") < html.index("<nav")

@@ -261,3 +261,48 @@ def test_study_keys_are_read_off_the_parameter_dataclasses():
         else:
             with pytest.raises(StudyError, match=rf"track\.{f.name}\.per: per-sleeper fields exist for"):
                 schema.validate(raw, Path("s.toml"))
+
+
+RANDOM_TRACK = """
+[study]
+name = "random-track"
+instances = 4
+[vehicle]
+preset = "C62A"
+speed_kmh = { dist = "uniform", low = 60.0, high = 120.0 }
+[track]
+preset = "zhai1997"
+Kp = { dist = "lognormal", mean = 1.2e8, cov = 0.25, per = "sleeper" }
+[track.damaged_fastenings]
+count = 2
+placement = "independent"
+[solver]
+margin_m = 3.0
+[[irregularity]]
+kind = "dipped_joint"
+angle_rad = 0.02
+position_m = 1.5
+[[irregularity]]
+kind = "random_profile"
+spectrum = "fra-4"
+wavelength_m = [1.0, 30.0]
+"""
+
+
+def test_validate_lists_every_random_input_with_its_coordinates_of_u(tmp_path, capsys):
+    """Not only the scalar distributions: the per-sleeper field, the damaged-fastening selection
+    and the random profile too, each with its slice of u (in the order of Study.layout)."""
+    path = write(tmp_path, RANDOM_TRACK)
+    assert main(["validate", str(path)]) == 0
+    out = capsys.readouterr().out
+    layout = load_study(path).layout(0)
+    slices = layout.slices()
+    assert f"random inputs (4; u of {layout.d} coordinates):" in out
+    for name, expect in (("vehicle.speed_kmh", "uniform low = 60, high = 120"), ("track.Kp", "per = sleeper"),
+                         ("track.damaged_fastenings", "placement = independent"),
+                         ("irregularity.1", "spectrum = fra-4")):  # fmt: skip
+        s = slices[name]
+        where = f"u[{s.start}]" if s.stop - s.start == 1 else f"u[{s.start}:{s.stop}]"
+        line = next(line for line in out.splitlines() if line.strip().startswith(name + " "))
+        assert where in line and expect in line, line
+    assert "random inputs: none" not in out
