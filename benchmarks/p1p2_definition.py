@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.lines import Line2D
 
 from vict_mc.engine.batch import run_models
 from vict_mc.engine.metrics import impact_forces, lowpass_zero_phase
@@ -71,7 +72,9 @@ def main() -> None:
         a.set_ylabel(style.label("p2_kN"))
         a.legend()
         b.set_xlabel("time since the wheel reached the joint [ms]")
-        b.set_ylabel("wheel/rail force [kN] (dashed: 100 Hz)")
+        b.set_ylabel("wheel/rail force [kN]")
+        styles = [Line2D([], [], color="k", lw=0.8), Line2D([], [], color="k", lw=0.8, ls="--")]
+        b.legend(styles, ["as computed", "low-pass filtered, 100 Hz (P2)"])  # the colours: panel a's speeds
         style.save(fig, out / "p1p2_definition")
     table = df.pivot_table(index=["setting", "value"], columns="speed_kmh", values=["p1_kN", "p2_kN"]).round(1)
     text = f"""# P1 and P2: how the numbers move with their definition

@@ -46,7 +46,9 @@ def _report(src: Path, run: Path, out: Path) -> tuple[float, float]:
     cmd = [sys.executable, "-c", "import sys; from vict_mc.cli import main; sys.exit(main(sys.argv[1:]))",
            "report", str(run), "--out", str(out), "--quiet"]  # fmt: skip
     cpu, t0 = _children_cpu(), time.perf_counter()
-    subprocess.run(cmd, env=env, cwd=src, capture_output=True, text=True, check=True)
+    done = subprocess.run(cmd, env=env, cwd=src, capture_output=True, text=True)
+    if done.returncode:
+        raise SystemExit(f"{src}: vict-mc report failed:\n{done.stderr[-2000:]}")
     return time.perf_counter() - t0, _children_cpu() - cpu
 
 
@@ -56,6 +58,7 @@ def main() -> None:
     ap.add_argument("--base", default="main", help="the revision to compare with (default: main)")
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
+    args.run = args.run.resolve()
     if not (args.run / "run.json").exists():
         subprocess.run([sys.executable, "-m", "vict_mc", "run", str(ROOT / "studies" / "mc_p1p2_risk.toml"), "--out",
                         str(args.run), "--quiet"], check=True, cwd=ROOT)  # fmt: skip

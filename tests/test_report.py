@@ -90,6 +90,10 @@ def test_html_opens_in_headless_chromium(report_dir):
     assert "Report: rep" in res.stdout and res.stdout.count("<img") >= 7
     console = [line for line in res.stderr.splitlines() if "CONSOLE" in line or "Uncaught" in line]
     assert not console, console
+    pdf = report_dir / "printed.pdf"  # and it prints: pages of A4 from the page's print style
+    res = subprocess.run([exe, *flags, "--no-pdf-header-footer", f"--print-to-pdf={pdf}", url], capture_output=True,
+                         text=True, timeout=120)  # fmt: skip
+    assert res.returncode == 0 and len(re.findall(rb"/Type\s*/Page[^s]", pdf.read_bytes())) >= 3, res.stderr[-2000:]
 
 
 @pytest.mark.slow
@@ -171,7 +175,7 @@ FAILED = {0: "diverged at t = 0.012000 s (step 240)", 1: "diverged at t = 0.0200
           4: "warning: energy drift 2 %"}  # fmt: skip
 
 
-def _quick_save(fig, stem):
+def _quick_save(fig, stem, **_):
     """style.save at 10 dpi and without the PDF: these tests check numbers, not figures (what the
     figure shows is in ``stem.json``)."""
     from vict_mc.reporting import style

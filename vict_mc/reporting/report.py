@@ -2,7 +2,8 @@
 
 Reads the run's Parquet tables and writes a self-contained report: ``report.md`` and
 ``report.html`` (:mod:`vict_mc.reporting.document`: figures embedded, opens in a browser with no
-server and prints to PDF), every figure as PNG (300 dpi) and PDF, every table as CSV.
+server and prints to PDF), every figure as PNG (:data:`vict_mc.reporting.style.REPORT_DPI`) and
+vector PDF, every table as CSV.
 
 The report opens with the answer: what the study asks and its answers with their intervals
 (for a Monte-Carlo study the chosen metrics' median and upper quantiles, and the exceedance
@@ -71,8 +72,8 @@ def make_report(run_dir: Path, out: Path | None = None, progress: Callable[[str]
     """Write the report of the run in ``run_dir``; returns the path of report.html.
 
     ``progress``, if given, is called with each section's title once that section is done.
-    ``workers``: processes computing the sections (default: two, or one on a one-core machine;
-    1 computes them here)."""
+    ``workers``: processes computing the sections (default: the usable cores, at most four; 1
+    computes them here)."""
     run_dir = Path(run_dir)
     pool = _Pool(workers)  # started before anything else runs here: a fork then copies no thread
     try:
@@ -147,7 +148,8 @@ class _Pool:
 
     def __init__(self, workers: int | None) -> None:
         if workers is None:
-            workers = min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+            workers = min(4, cores)
         self.workers, self.executor, self.forked = workers, None, False
         if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
             self.workers = 1
@@ -377,7 +379,7 @@ def _sleeper_profile(ctx: Context, df: pd.DataFrame, names: list[str]) -> Figure
         ax.set_ylim(bottom=0)
         if len(ax.lines) > 1:
             ax.legend(ncols=2)
-        style.save(fig, ctx.out / "along_rail")
+        style.save(fig, ctx.out / "along_rail", dpi=style.REPORT_DPI)
     return Figure("along_rail", "The largest rail-seat (pad) force each sleeper carried during the run, along "
                   "the rail (`supports.parquet`), one line a case; the dotted line marks the defect. Read it for "
                   "how far from the defect the sleepers feel it, and which sleeper carries most.")  # fmt: skip
@@ -446,7 +448,7 @@ def _group_figure(ctx: Context, tab: pd.DataFrame, name: str, members: list[str]
                 ax.set_title(", ".join(labels.value_text(k, v, study) for k, v in zip(swept[1:], keys, strict=True)))
         handles, names = axes[0][0].get_legend_handles_labels()
         fig.legend(handles, names, loc="outside lower center", ncols=min(4, len(members)), fontsize=6.5)
-        style.save(fig, ctx.out / f"sweep_{name}")
+        style.save(fig, ctx.out / f"sweep_{name}", dpi=style.REPORT_DPI)
     band = ", with the 5-95 % band of the replicates" if study.per_point > 1 else ""
     axis = "a log axis: accelerations span decades" if ax.get_yscale() == "log" else "an axis from zero"
     return Figure(f"sweep_{name}", f"The {name} metrics [{unit}] against {qx.name}, one line a metric{band}, on "
@@ -469,7 +471,7 @@ def _reliability_report(out: Path, run_dir: Path, study: Study, df: pd.DataFrame
     tell("Random inputs")
 
     def save(fig, name: str) -> Path:
-        style.save(fig, out / name)
+        style.save(fig, out / name, dpi=style.REPORT_DPI)
         return out / name
 
     text, figures = report_reliability.section(estimates, study, lambda d, name: table(out, d, name), save)

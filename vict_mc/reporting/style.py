@@ -124,6 +124,11 @@ def figure(width: float = SINGLE_COLUMN, aspect: float = 0.75, nrows: int = 1, n
             plt.close(fig)
 
 
+PUBLICATION_DPI = 300
+"""The PNG resolution of a figure set's figures (`vict-mc figures`): a journal's for line art in colour."""
+REPORT_DPI = 200
+"""The PNG resolution of a report's figures: sharp on a screen and in a printed page (their PDFs are vector)."""
+
 FIGURE_KEY = "vict-mc figure"
 """The PNG text chunk that carries a figure's :func:`describe` (read by :mod:`vict_mc.reporting.figcheck`)."""
 
@@ -218,8 +223,8 @@ def _outside(fig) -> list[str]:
     return out
 
 
-def save(fig, stem: Path, formats: tuple[str, ...] = ("png", "pdf")) -> list[Path]:
-    """Write ``stem.png`` (300 dpi) and ``stem.pdf`` (vector, fonts embedded as TrueType) at
+def save(fig, stem: Path, formats: tuple[str, ...] = ("png", "pdf"), dpi: int = PUBLICATION_DPI) -> list[Path]:
+    """Write ``stem.png`` (``dpi``, 300 by default) and ``stem.pdf`` (vector, fonts embedded as TrueType) at
     the figure's own size (a journal column's width, not cropped); returns the paths. The
     layout is computed once, then each file is drawn once; the PNG carries the figure's
     :func:`describe` in its text chunk :data:`FIGURE_KEY`, and the PDF no creation date, so a
@@ -232,5 +237,5 @@ def save(fig, stem: Path, formats: tuple[str, ...] = ("png", "pdf")) -> list[Pat
         fig.set_layout_engine(None)
         for path in paths:
             meta = {FIGURE_KEY: json.dumps(describe(fig))} if path.suffix == ".png" else {"CreationDate": None}
-            fig.savefig(path, dpi=300, metadata=meta)
+            fig.savefig(path, dpi=dpi, metadata=meta)
     return paths
