@@ -287,10 +287,12 @@ def _bay_figure(bay: pd.DataFrame, stem: Path) -> None:
             a.plot(d["bay_position"], d["first_maximum"], "x", color=style.OKABE_ITO[k], ms=4)
             b.plot(d["bay_position"], d["p1_time_ms"], "o-", color=style.OKABE_ITO[k], label=f"{v:g} km/h")
         for ax in (a, b):
-            ax.set_xlabel("joint's place in its bay (0 and 1: over a sleeper)")
-        a.set_ylabel("P1 [kN] (x: first local maximum)")
+            ax.set_xlabel("joint's place in its bay [–] (0 and 1: over a sleeper)")
+        a.set_ylabel("P1 [kN]")
         b.set_ylabel("P1's time after the kink [ms]")
-        a.legend()
+        handles, names = a.get_legend_handles_labels()
+        first = Line2D([], [], ls="None", marker="x", color="k", ms=4)
+        a.legend([*handles, first], [*names, "first local maximum"])
         style.save(fig, stem)
 
 
@@ -299,7 +301,7 @@ def _mc_figure(df: pd.DataFrame, stem: Path) -> None:
         for k, d in df.groupby("cluster"):
             label = f"{d.p1_time_ms.min():.2f}-{d.p1_time_ms.max():.2f} ms ({len(d)})"
             a.scatter(d["bay_position"], d["p1_time_ms"], color=style.OKABE_ITO[k % 8], s=5, label=label)
-        a.set_xlabel("joint's place in its bay (0 and 1: over a sleeper)")
+        a.set_xlabel("joint's place in its bay [–] (0 and 1: over a sleeper)")
         a.set_ylabel("P1's time after the kink [ms]")
         a.set_ylim(0, 1.9 * df["p1_time_ms"].max())
         a.legend(loc="upper right", fontsize=6)

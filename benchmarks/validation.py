@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.lines import Line2D
 from scipy import optimize
 
 from vict_mc.api import simulate
@@ -254,7 +255,9 @@ def _grid_figure(df: pd.DataFrame, stem: Path) -> None:
             ax.set_xlabel("unsprung mass per axle [t]")
             ax.set_title(f"{col.upper()}: the model (solid), Jenkins' formulas (dashed)")
         axes[0].set_ylabel("force [kN]")
-        axes[0].legend(ncols=2)
+        handles, names = axes[0].get_legend_handles_labels()
+        styles = [Line2D([], [], color="k", ls="--", lw=0.8), Line2D([], [], color="k", ls="None", marker="o")]
+        axes[0].legend([*handles, *styles], [*names, "Jenkins' formulas", "the model's cases"], ncols=2)
         axes[1].text(0.97, 0.04, "hollow: the wheel flies over the dip", transform=axes[1].transAxes, fontsize=6,
                      ha="right")  # fmt: skip
         style.save(fig, stem)
@@ -271,7 +274,9 @@ def _difference_figure(df: pd.DataFrame, cross: pd.DataFrame, stem: Path) -> Non
             ax.axhline(0, color="k", lw=0.5)
             ax.set_xlabel("unsprung mass per axle [t]")
             ax.set_ylabel(f"{col.upper()}: model / formula - 1 [%]")
-        a.legend(ncols=2, fontsize=6)
+        handles, names = a.get_legend_handles_labels()
+        case = Line2D([], [], color="k", ls="None", marker="o")
+        a.legend([*handles, case], [*names, "the model's cases"], ncols=2, fontsize=6)
         c.plot(cross["speed_kmh"], cross["model_crossover_kg"] / 1e3, "o-", label="the model")
         c.axhline(cross["jenkins_crossover_kg"].iloc[0] / 1e3, ls="--", color="k", lw=0.8, label="Jenkins' formulas")
         c.plot([80.0], [PAPER_CROSSOVER_KG / 1e3], "*", color=style.OKABE_ITO[1], ms=7, label="the paper (Fig. 8)")

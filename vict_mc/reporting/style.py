@@ -10,9 +10,10 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 from collections.abc import Iterator
-from typing import TYPE_CHECKING
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -138,11 +139,19 @@ def _axis(ax, which: str) -> dict:
     siblings = (ax.get_shared_x_axes() if which == "x" else ax.get_shared_y_axes()).get_siblings(ax)
     shared = [s for s in siblings if s is not ax]
     text = axis.get_label().get_text()
-    categorical = isinstance(axis.get_converter(), category.StrCategoryConverter)
-    ticks = [t.get_text() for t in axis.get_ticklabels()] if categorical else []
+    names = [t.get_text() for t in axis.get_ticklabels() if t.get_text()]
+    worded = bool(names) and not any(_number(t) for t in names)  # ticks named in words, not numbers
+    categorical = worded or isinstance(axis.get_converter(), category.StrCategoryConverter)
+    ticks = names if categorical else []
     shared_labels = [(s.xaxis if which == "x" else s.yaxis).get_label().get_text() for s in shared]
     return {"label": text, "categorical": categorical, "ticks": ticks,
             "shared_label": next((t for t in shared_labels if t), "")}  # fmt: skip
+
+
+def _number(text: str) -> bool:
+    """Whether a tick label is a number (``0.5``, ``−2``, ``10²`` in mathtext), not words."""
+    bare = re.sub(r"\\mathdefault|\\times|[${}^]", "", text)
+    return bool(re.fullmatch(r"[\d.,\s+\-−e]*", bare)) and bool(re.search(r"\d", bare))
 
 
 def _style(artist) -> dict:
