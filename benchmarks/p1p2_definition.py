@@ -297,7 +297,7 @@ def _bay_figure(bay: pd.DataFrame, stem: Path) -> None:
 
 
 def _mc_figure(df: pd.DataFrame, stem: Path) -> None:
-    with style.figure(width=style.DOUBLE_COLUMN, aspect=0.3, ncols=2) as (fig, (a, b)):
+    with style.figure(width=style.DOUBLE_COLUMN, aspect=0.4, ncols=2) as (fig, (a, b)):
         for k, d in df.groupby("cluster"):
             label = f"{d.p1_time_ms.min():.2f}-{d.p1_time_ms.max():.2f} ms ({len(d)})"
             a.scatter(d["bay_position"], d["p1_time_ms"], color=style.OKABE_ITO[k % 8], s=5, label=label)

@@ -76,7 +76,7 @@ def test_a_figure_folder_brings_its_own_intro_notes_claims_and_summaries(tmp_pat
     text = figure_set(folder, tmp_path / "out", progress=lambda s: None).read_text()
     assert text.startswith("# My paper's figures") and text.rstrip().endswith("What differs.")
     assert "- **Stated:** P1 doubles" in text
-    assert "from speed = 40 km/h to 80 km/h: P1 force changes by" in text
+    assert "From speed = 40 km/h to 80 km/h: P1 force changes by" in text
     assert "P2 force is lowest at speed = 40 km/h" in text
 
 

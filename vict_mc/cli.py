@@ -219,7 +219,17 @@ def _figures(args) -> int:
 
     readme = figure_set(args.folder, args.out, restart=args.restart)
     print(f"figures -> {readme}")
+    _figure_warnings(args.out)
     return 0
+
+
+def _figure_warnings(folder: Path) -> None:
+    """What the figure check finds in the figures just written (vict_mc.reporting.figcheck)."""
+    from .reporting import figcheck
+
+    for png in sorted(Path(folder).glob("*.png")):
+        for problem in figcheck.check_file(png):
+            print(f"vict-mc: warning: figure {problem}", file=sys.stderr)
 
 
 def _report(args) -> int:
@@ -232,6 +242,7 @@ def _report(args) -> int:
 
     path = make_report(args.run_dir, args.out, progress=None if args.quiet else done)
     print(f"report -> {path}")
+    _figure_warnings(path.parent)
     for note in unfinished(args.run_dir):  # the report says it too, in its first lines
         print(f"vict-mc: warning: {note}", file=sys.stderr)
     return 0

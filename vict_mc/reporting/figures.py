@@ -245,7 +245,7 @@ def _change(study: Study, t: pd.DataFrame, x: str, ys: list[str]) -> str:
         v = t[f"{y}_mean"]
         return f"{labels.metric_name(y)} changes by {100 * (v.iloc[-1] / v.iloc[0] - 1):+.1f} %"
 
-    return (f"from {_at(study, x, t[x].iloc[0])} to {labels.value_text(x, t[x].iloc[-1], study)}: "
+    return (f"From {_at(study, x, t[x].iloc[0])} to {labels.value_text(x, t[x].iloc[-1], study)}: "
             + ", ".join(pct(y) for y in ys) + ".")  # fmt: skip
 
 

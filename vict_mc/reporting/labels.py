@@ -234,7 +234,7 @@ def _input(key: str, kinds: tuple[str, ...]) -> Quantity | None:
     m = re.fullmatch(r"irregularity\.(\d+)", key)
     if m:  # an irregularity drawn at random as a whole (a random profile's block of u)
         kind = kinds[int(m.group(1))] if int(m.group(1)) < len(kinds) else ""
-        return Quantity({"random_profile": "random track profile"}.get(kind, "random irregularity"), "")
+        return Quantity({"random_profile": "track profile"}.get(kind, "irregularity"), "")
     m = re.fullmatch(r"track\.(damaged_fastenings|voided_sleepers)", key)
     if m:  # a selection's block of u: which sleepers it takes
         what = {"damaged_fastenings": "which fastenings are damaged", "voided_sleepers": "which sleepers are voided"}

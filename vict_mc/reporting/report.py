@@ -132,14 +132,6 @@ def _sections(random: bool, study: Study) -> list[Callable[[Context], Section | 
 # ---------------------------------------------------------------- computing the sections
 
 
-_CONTEXT: Context | None = None
-"""The report's context in a worker forked from this process (set before the fork)."""
-
-
-def _run(task: Callable[[Context], Section | None], ctx: Context | None = None) -> Section | None:
-    return task(ctx if ctx is not None else _CONTEXT)
-
-
 class _Pool:
     """Worker processes for the sections: forked once, before the run's tables are read, when
     this process holds no other thread and no Taichi (a fork copies no lock held elsewhere);
@@ -174,9 +166,7 @@ class _Pool:
             return
         if self.executor is None:  # not forked: workers from a server process, started now
             self._start("forkserver")
-        global _CONTEXT
-        _CONTEXT = ctx
-        futures = [self.executor.submit(_run, task, ctx) for task in tasks]
+        futures = [self.executor.submit(task, ctx) for task in tasks]  # the context travels pickled
         for f in futures:
             yield f.result()
 
@@ -194,11 +184,19 @@ def _question(study: Study, what: str) -> str:
     if own:
         return str(own).strip()
     inputs = [labels.quantity(name, study).name for name, _ in study.layout(0).blocks]
-    how = f"the {study.design} design of {study.n_instances} instances, seed {study.seed}"
+    how = f"{study.design} design, seed {study.seed}"
     if not inputs:
         swept = ", ".join(labels.quantity(k, study).name for k in study.sweep)
         return f"What {what} come to in {study.n_instances} cases" + (f" of {swept}" if swept else "") + "."
-    return f"How large {what} get when {_and(inputs)} vary at random ({how})."
+    verb = "is" if len(inputs) == 1 else "are"
+    text = (
+        f"How large {what} get over {study.n_instances} instances whose {_and(inputs)} {verb} drawn at random ({how})."
+    )
+    if study.sweep:
+        swept = _and([labels.quantity(k, study).name for k in study.sweep])
+        text += (f" The instances of the {len(study.points())} grid points of the sweep over {swept} are pooled here; "
+                 "the section *Against the swept inputs* gives each point's.")  # fmt: skip
+    return text
 
 
 def _and(words: list[str]) -> str:
@@ -209,7 +207,7 @@ def _headline(ctx: Context) -> str:
     metrics = analyses.impact_metrics(ctx)
     names = _and([labels.metric_name(m) for m in metrics])
     s = stats.summary(ctx.data, metrics, quantiles=HEADLINE_QUANTILES)
-    shown = [q for q in HEADLINE_QUANTILES if np.isfinite(s[f"q{q:g}_hi"]).any() or q == 0.5]
+    shown = [q for q in HEADLINE_QUANTILES if np.isfinite(s[f"q{q:g}_hi"]).any() or q < 0.999]
     rows = []
     for m in metrics:
         r = s.loc[m]
@@ -220,11 +218,14 @@ def _headline(ctx: Context) -> str:
     text = [f"**The question.** {_question(ctx.study, names)}", "",
             f"**The answers**, {analyses.PER_INSTANCE} (95 % distribution-free intervals):", "",
             table(ctx.out, pd.DataFrame(rows), None, heads)]  # fmt: skip
+    n = int(s["n"].min())
+    if not np.isfinite(s["q0.99_hi"]).all():
+        text += ["", f"A dash: {n} values cannot bound the 99 % quantile from above (that needs "
+                     f"{_needed(0.99)}); the largest value observed is the most the data say."]  # fmt: skip
     if 0.999 not in shown:
-        need = int(np.ceil(np.log(0.025) / np.log(0.999)))
-        text += ["", f"The 99.9 % quantile is not stated: a 95 % interval of it needs at least {need} instances "
-                     f"(here {int(s['n'].min())}); the tail beyond the data is the extreme-value section's "
-                     "parametric extrapolation."]  # fmt: skip
+        text += ["", f"The 99.9 % quantile is not stated: a 95 % interval of it needs at least {_needed(0.999)} "
+                     f"instances (here {n}); the tail beyond the data is the extreme-value section's parametric "
+                     "extrapolation."]  # fmt: skip
     rows = [r for r in analyses.exceedance_rows(ctx) if r["method"] == "clopper-pearson"]
     if rows:
         text += ["", "**Exceedance of the study's limits**, per instance (95 % Clopper-Pearson interval):", ""]
@@ -235,6 +236,11 @@ def _headline(ctx: Context) -> str:
                   for r in rows]  # fmt: skip
         text.append(table(ctx.out, pd.DataFrame(limits), None))
     return "\n".join(text)
+
+
+def _needed(q: float) -> int:
+    """The fewest values whose largest bounds the q-quantile from above at 95 % (two-sided)."""
+    return int(np.ceil(np.log(0.025) / np.log(q)))
 
 
 def _cases_headline(ctx: Context) -> str:
