@@ -135,7 +135,7 @@ def distributions_section(ctx: Context) -> Section:
             unit = labels.quantity(m).unit
             ax.set_ylabel(f"density [1/{unit}]" if unit else "density [–]")
         fig.legend(*_proxies(), loc="outside lower center", ncols=3)
-        style.save(fig, ctx.out / "distributions", dpi=style.REPORT_DPI)
+        style.save(fig, ctx.out / "distributions", report=True)
     caption = (
         "Distribution of each metric over the instances used: histogram (bars), Gaussian kernel density (solid) "
         f"and the maximum-likelihood GEV fit (dashed; drawn from {stats.MIN_EXTREMES_N} values on, not all equal). "
@@ -188,7 +188,7 @@ def exceedance_section(ctx: Context) -> Section:
     with style.figure(width=style.DOUBLE_COLUMN, aspect=0.4, ncols=len(metrics)) as (fig, axes):
         for ax, m in zip(_panels(axes, len(metrics)), metrics, strict=True):
             _exceedance_panel(ctx, ax, m, limits.get(m, []))
-        style.save(fig, ctx.out / "exceedance", dpi=style.REPORT_DPI)
+        style.save(fig, ctx.out / "exceedance", report=True)
     caption = (
         f"Probability that each metric exceeds a level, {PER_INSTANCE} (steps: k/n), with its pointwise 95 % "
         "Clopper-Pearson interval (band; it covers at least 95 % everywhere, where Wilson's falls to 0.85-0.92 "
@@ -258,7 +258,7 @@ def convergence_section(ctx: Context) -> Section:
                 ax.set_xlabel("instances used [count]")
                 ax.set_ylabel(f"{what} [{name.unit}]")
                 ax.set_title(name.name)
-        style.save(fig, ctx.out / "convergence", dpi=style.REPORT_DPI)
+        style.save(fig, ctx.out / "convergence", report=True)
     caption = (
         f"Running mean (left; Student-t 95 % band, from {MIN_CONVERGENCE_N} values on) and running 99 % quantile "
         "(right; order-statistic 95 % band, from the first sample size that bounds it on both sides) against the "
@@ -322,7 +322,7 @@ def _extremes_figure(ctx: Context, fits: list) -> str:
             ax.set_xlabel(f"fitted GEV quantile [{q.unit}]")
             ax.set_ylabel(f"observed value [{q.unit}]")
             ax.legend()
-        style.save(fig, ctx.out / "extremes", dpi=style.REPORT_DPI)
+        style.save(fig, ctx.out / "extremes", report=True)
     return (
         "GEV probability plots: each instance's peak (sorted, at its Gringorten plotting position) against the "
         "fitted GEV's quantile there. Points on the 1:1 line mean the fit describes the data; points bending away "
@@ -431,7 +431,7 @@ def _tornado(ctx: Context, tables: list[tuple[str, pd.DataFrame]]) -> str:
             ax.axvline(0, color="k", lw=0.5)
             ax.set_xlim(-1, 1)
             ax.set_xlabel(f"partial rank correlation with {labels.metric_name(y)} [–]")
-        style.save(fig, ctx.out / "tornado", dpi=style.REPORT_DPI)
+        style.save(fig, ctx.out / "tornado", report=True)
     return (
         "Tornado charts: each input's partial rank correlation (PRCC) with the output named under the panel, "
         "with its 95 % bootstrap interval (whiskers), largest on top (the panel of the largest rail-seat force "
@@ -454,7 +454,7 @@ def _scatter(ctx: Context, panels: list[tuple[str, list[str]]]) -> str:
                 ax.set_ylabel(labels.label(y))
             for ax in row[len(xs) :]:
                 ax.set_visible(False)
-        style.save(fig, ctx.out / "scatter", dpi=style.REPORT_DPI)
+        style.save(fig, ctx.out / "scatter", report=True)
     return (
         "Each output against its three inputs of largest |PRCC|, one point an instance: the shape of the "
         "dependence the correlations summarise (a rank correlation sees a monotone trend, not its form)."

@@ -121,5 +121,5 @@ def _figure(ctx: Context, stats: pd.DataFrame, defects: list[tuple[str, float]])
         axes[0].legend(ncols=3, loc="upper right")
         axes[-1].set_xlabel(labels.label("x_m", table="supports"))
         stem = "along_rail"
-        style.save(fig, ctx.out / stem, dpi=style.REPORT_DPI)
+        style.save(fig, ctx.out / stem, report=True)
     return stem

@@ -31,7 +31,7 @@ import os
 import sys
 import threading
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from datetime import UTC, datetime
 from pathlib import Path
@@ -92,9 +92,10 @@ def make_report(run_dir: Path, out: Path | None = None, progress: Callable[[str]
         ctx = Context(out, study, df, data, metrics, Counts.of(df, metrics), supports, done)
         doc = Document(f"Report: {study.name}", warnings=done.notes())
         random = bool(study.layout(0).blocks)
+        sections = pool.run(_sections(random, study), ctx)  # started now, the headline meanwhile
         doc.headline = (_headline(ctx) if random else _cases_headline(ctx)) + "\n\n" + _facts(ctx, run_dir)
         tell(doc.title)
-        for section in pool.map(_sections(random, study), ctx):
+        for section in sections:
             if section is None:
                 continue
             if doc.sections and doc.sections[-1].title == section.title:  # a section computed in parts
@@ -131,6 +132,11 @@ def _sections(random: bool, study: Study) -> list[Callable[[Context], Section | 
 
 # ---------------------------------------------------------------- computing the sections
 
+COST = {analyses.sensitivity_section: 3.0, analyses.distributions_section: 3.0, analyses.extremes_section: 2.5,
+        rail.section: 2.0, analyses.exceedance_section: 2.0, analyses.convergence_section: 2.0,
+        analyses.scatter_section: 1.5}  # fmt: skip
+"""Relative CPU time of the costlier sections (measured on mc_p1p2_risk), to start them first."""
+
 
 class _Pool:
     """Worker processes for the sections: forked once, before the run's tables are read, when
@@ -158,17 +164,16 @@ class _Pool:
             ctx.set_forkserver_preload([__name__])
         self.executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
 
-    def map(self, tasks: list[Callable[[Context], Section | None]], ctx: Context):
-        """Each task's section, in the order of ``tasks``, as each is done."""
+    def run(self, tasks: list[Callable[[Context], Section | None]], ctx: Context) -> Iterator[Section | None]:
+        """Start every task now, the costliest first (:data:`COST`); returns their sections in the
+        order of ``tasks``, each as it is done."""
         if self.workers == 1:
-            for task in tasks:
-                yield task(ctx)
-            return
+            return (task(ctx) for task in tasks)
         if self.executor is None:  # not forked: workers from a server process, started now
             self._start("forkserver")
-        futures = [self.executor.submit(task, ctx) for task in tasks]  # the context travels pickled
-        for f in futures:
-            yield f.result()
+        order = sorted(range(len(tasks)), key=lambda i: -COST.get(tasks[i], 1.0))
+        futures = {i: self.executor.submit(tasks[i], ctx) for i in order}  # the context travels pickled
+        return (futures[i].result() for i in range(len(tasks)))
 
     def close(self) -> None:
         if self.executor is not None:
@@ -385,7 +390,7 @@ def _sleeper_profile(ctx: Context, df: pd.DataFrame, names: list[str]) -> Figure
         ax.set_ylim(bottom=0)
         if len(ax.lines) > 1:
             ax.legend(ncols=2)
-        style.save(fig, ctx.out / "along_rail", dpi=style.REPORT_DPI)
+        style.save(fig, ctx.out / "along_rail", report=True)
     return Figure("along_rail", "The largest rail-seat (pad) force each sleeper carried during the run, along "
                   "the rail (`supports.parquet`), one line a case; the dotted line marks the defect. Read it for "
                   "how far from the defect the sleepers feel it, and which sleeper carries most.")  # fmt: skip
@@ -454,7 +459,7 @@ def _group_figure(ctx: Context, tab: pd.DataFrame, name: str, members: list[str]
                 ax.set_title(", ".join(labels.value_text(k, v, study) for k, v in zip(swept[1:], keys, strict=True)))
         handles, names = axes[0][0].get_legend_handles_labels()
         fig.legend(handles, names, loc="outside lower center", ncols=min(4, len(members)), fontsize=6.5)
-        style.save(fig, ctx.out / f"sweep_{name}", dpi=style.REPORT_DPI)
+        style.save(fig, ctx.out / f"sweep_{name}", report=True)
     band = ", with the 5-95 % band of the replicates" if study.per_point > 1 else ""
     axis = "a log axis: accelerations span decades" if ax.get_yscale() == "log" else "an axis from zero"
     return Figure(f"sweep_{name}", f"The {name} metrics [{unit}] against {qx.name}, one line a metric{band}, on "
@@ -477,7 +482,7 @@ def _reliability_report(out: Path, run_dir: Path, study: Study, df: pd.DataFrame
     tell("Random inputs")
 
     def save(fig, name: str) -> Path:
-        style.save(fig, out / name, dpi=style.REPORT_DPI)
+        style.save(fig, out / name, report=True)
         return out / name
 
     text, figures = report_reliability.section(estimates, study, lambda d, name: table(out, d, name), save)

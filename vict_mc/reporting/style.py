@@ -129,6 +129,10 @@ PUBLICATION_DPI = 300
 """The PNG resolution of a figure set's figures (`vict-mc figures`): a journal's for line art in colour."""
 REPORT_DPI = 200
 """The PNG resolution of a report's figures: sharp on a screen and in a printed page (their PDFs are vector)."""
+REPORT_PDF_FONTTYPE = 3
+"""A report's PDFs carry their glyphs as vector Type 3 procedures (no TrueType subset to build for
+each file: the report takes seconds, not tens of them); a figure set's, for a journal, embed
+TrueType (Type 42) fonts, as publishers ask (:data:`RC`)."""
 
 FIGURE_KEY = "vict-mc figure"
 """The PNG text chunk that carries a figure's :func:`describe` (read by :mod:`vict_mc.reporting.figcheck`)."""
@@ -232,16 +236,18 @@ def _outside(fig) -> list[str]:
     return out
 
 
-def save(fig, stem: Path, formats: tuple[str, ...] = ("png", "pdf"), dpi: int = PUBLICATION_DPI) -> list[Path]:
-    """Write ``stem.png`` (``dpi``, 300 by default) and ``stem.pdf`` (vector, fonts embedded as TrueType) at
-    the figure's own size (a journal column's width, not cropped); returns the paths. The
-    layout is computed once, then each file is drawn once; the PNG carries the figure's
+def save(fig, stem: Path, formats: tuple[str, ...] = ("png", "pdf"), report: bool = False) -> list[Path]:
+    """Write ``stem.png`` (:data:`PUBLICATION_DPI`) and ``stem.pdf`` (vector, fonts embedded as
+    TrueType) at the figure's own size (a journal column's width, not cropped); returns the
+    paths. A ``report`` figure: :data:`REPORT_DPI` and :data:`REPORT_PDF_FONTTYPE`. The layout
+    is computed once, then each file is drawn once; the PNG carries the figure's
     :func:`describe` in its text chunk :data:`FIGURE_KEY`, and the PDF no creation date, so a
     figure drawn again from the same numbers is the same file."""
     stem = Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(f".{ext}") for ext in formats]
-    with plt.rc_context(RC):
+    dpi = REPORT_DPI if report else PUBLICATION_DPI
+    with plt.rc_context(RC | ({"pdf.fonttype": REPORT_PDF_FONTTYPE} if report else {})):
         fig.draw_without_rendering()  # the constrained layout, once
         fig.set_layout_engine(None)
         for path in paths:
