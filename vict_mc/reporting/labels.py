@@ -119,7 +119,9 @@ _IRREGULARITY = {
     "wheel_flat": {"length_m": ("wheel flat length", "mm", 1e3), "position_m": ("wheel flat position", "m"),
                    "R": ("wheel radius", "m")},
     "random_profile": {"sd_mm": ("track profile SD", "mm"), "d1_sd_mm": ("track profile SD, D1 band", "mm"),
-                       "scale": ("profile amplitude factor", DIMENSIONLESS), "dx_m": ("profile grid step", "m")},
+                       "scale": ("profile amplitude factor", DIMENSIONLESS), "dx_m": ("profile grid step", "m"),
+                       "quality_speed_kmh": ("line speed of the quality class", "km/h"),
+                       "quality_fraction": ("place in the quality class", DIMENSIONLESS)},
 }  # fmt: skip
 """An irregularity's keys by its kind: (name, unit shown[, factor from the stored SI value])."""
 
