@@ -197,6 +197,8 @@ def _metric(column: str) -> Quantity | None:
 def _history(column: str) -> Quantity | None:
     if column == "t_s":
         return Quantity("time", "ms", 1e3)
+    if column == "force_kN":  # any wheel's
+        return Quantity("wheel/rail force", "kN")
     m = re.fullmatch(r"force_w(\d+)_kN", column)
     if m:
         return Quantity(f"wheel/rail force, wheelset {m.group(1)}", "kN")

@@ -11,15 +11,17 @@ import contextlib
 import json
 import os
 import re
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import matplotlib
 
-# Files only, no display: except in a notebook, whose inline backend (Jupyter sets MPLBACKEND) is
-# kept, so that importing vict_mc does not stop the notebook's own figures from showing.
-if "inline" not in os.environ.get("MPLBACKEND", ""):
+# Files only, no display: except in a Jupyter kernel, whose backend is the notebook's to choose
+# (``%matplotlib inline`` even under MPLBACKEND=Agg), so that importing vict_mc never stops the
+# notebook's figures from showing.
+if "ipykernel" not in sys.modules and "inline" not in os.environ.get("MPLBACKEND", ""):
     matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib import category, colors
