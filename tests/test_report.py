@@ -221,9 +221,10 @@ def _synthetic_run(
     df.loc[bad, ["p1_kN", "p2_kN", "force_max_kN"]] = np.nan
     df.loc[df["status"].str.startswith("warning"), ["p1_kN", "p2_kN", "force_max_kN"]] = 1e5
     df.loc[5, "p2_kN"], df.loc[6, "p1_kN"] = np.nan, np.inf
-    monkeypatch.setattr(report, "load_run", lambda run_dir: (study, df))
-    monkeypatch.setattr(report.style, "save", _quick_save)
-    report.make_report(tmp_path / "run", tmp_path / "report", workers=1)
+    with monkeypatch.context() as patched:  # only for this report (a module fixture's would outlive it)
+        patched.setattr(report, "load_run", lambda run_dir: (study, df))
+        patched.setattr(report.style, "save", _quick_save)
+        report.make_report(tmp_path / "run", tmp_path / "report", workers=1)
     return tmp_path / "report", study, df
 
 
