@@ -8,13 +8,16 @@ from .study import Study
 def random_inputs(study: Study, point: int = 0) -> list[dict]:
     """Every random input of grid point ``point`` in the order of u's blocks
     (:meth:`Study.layout`): scalar distributions, per-sleeper fields, damaged and voided
-    selections and random profiles. Each row: ``input`` (its dotted study key), ``u`` (its
-    slice of u, ``u[4]`` or ``u[4:150]``), ``u_coordinates`` (how many) and ``distribution``
-    (as the study states it, in the study file's units)."""
+    selections and random profiles. Each row: ``input`` (its dotted study key), ``scope``
+    (``site`` or ``pass``, :meth:`vict_mc.numerics.sampling.ULayout.scope`), ``u`` (its slice of
+    u, ``u[4]`` or ``u[4:150]``), ``u_coordinates`` (how many) and ``distribution`` (as the study
+    states it, in the study file's units)."""
     rows, start = [], 0
-    for name, size in study.layout(point).blocks:
+    layout = study.layout(point)
+    for name, size in layout.blocks:
         where = f"u[{start}]" if size == 1 else f"u[{start}:{start + size}]"
-        rows.append({"input": name, "u": where, "u_coordinates": size, "distribution": distribution_text(study, name)})
+        rows.append({"input": name, "scope": layout.scope(name), "u": where, "u_coordinates": size,
+                     "distribution": distribution_text(study, name)})  # fmt: skip
         start += size
     return rows
 

@@ -312,10 +312,11 @@ def _random_inputs(ctx: Context) -> Section:
     df = pd.DataFrame(rows)
     shown = df.assign(input=[labels.header(k) if labels.quantity(k, ctx.study).unit else f"`{k}`"
                              for k in df["input"]])  # fmt: skip
-    text = ("Every random input, with its distribution as the study gives it (in the study file's units), and the "
-            "standard-normal coordinates of u it takes (per-sleeper fields and selections: one a sleeper slot; "
-            "random profiles: two a wave).\n\n"
-            + table(ctx.out, shown[["input", "u", "distribution"]], "random_inputs", {"u": "coordinates of u"},
+    text = ("Every random input, with its scope (`site`: fixed over a site's life, met alike by every pass over it; "
+            "`pass`: drawn anew at each vehicle pass), its distribution as the study gives it (in the study file's "
+            "units), and the standard-normal coordinates of u it takes (per-sleeper fields and selections: one a "
+            "sleeper slot; random profiles: two a wave).\n\n"
+            + table(ctx.out, shown[["input", "scope", "u", "distribution"]], "random_inputs", {"u": "coordinates of u"},
                     csv=df))  # fmt: skip
     return Section("Random inputs", text)
 
@@ -471,7 +472,7 @@ def _group_figure(ctx: Context, tab: pd.DataFrame, name: str, members: list[str]
 
 def _reliability_report(out: Path, run_dir: Path, study: Study, df: pd.DataFrame, estimates: list[dict],
                         done: Completeness, tell: Callable[[str], None]) -> Path:  # fmt: skip
-    n = sum(e["evaluations"] for e in estimates)
+    n = sum(reliability_run.instances(e) for e in estimates)
     ctx = Context(out, study, df, trusted(df), [], Counts.of(df, []), None, done)
     doc = Document(f"Report: {study.name}")
     doc.headline = (report_reliability.headline(estimates, study) + "\n\n**The run.** "
