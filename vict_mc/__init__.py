@@ -18,8 +18,8 @@ from typing import Any
 
 _API = {
     "load_study": "design.study", "Study": "design.study", "StudyError": "design.study", "ParameterError": "errors",
-    "RunError": "errors", "simulate": "api", "Simulation": "api", "run": "api", "open_run": "api",
-    "Run": "api", "report": "api", "model_function": "api",
+    "RunError": "errors", "describe": "api", "simulate": "api", "Simulation": "api", "run": "api",
+    "open_run": "api", "Run": "api", "report": "api", "model_function": "api",
 }  # fmt: skip
 __all__ = ["__version__", *_API]
 

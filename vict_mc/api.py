@@ -27,10 +27,12 @@ import pandas as pd
 
 from .design.study import Study, load_run_study
 from .engine.batch import run_models
+from .engine.metric_table import metric_spec
+from .errors import RunError
 from .model.assembly import Model
 from .model.params import Histories
 from .reporting.report import make_report
-from .running import chunks, reliability_run, results, runner, tables
+from .running import chunks, reliability_run, results, rundir, runner, tables
 
 if TYPE_CHECKING:
     from .running.model_function import ModelFunction
@@ -66,7 +68,7 @@ class Simulation:
     @property
     def metrics(self) -> dict[str, Any]:
         """The metric columns of :attr:`row` (units in the names: kN, g, mm, ms)."""
-        return {k: self.row[k] for k in tables.METRIC_COLUMNS}
+        return {k: v for k, v in self.row.items() if metric_spec(k) is not None}
 
     def plot(self):
         """Every wheel's wheel/rail force against time, P1 and P2 of the instance marked and the
@@ -141,8 +143,9 @@ def run(study: Study, out: str | Path | None = None, **options: Any) -> pd.DataF
     out : str or pathlib.Path, optional
         The run folder; default ``runs/<study name>``.
     **options
-        The CLI's options of ``vict-mc run``: ``chunk_size``, ``threads``, ``quiet`` (default
-        True here), ``restart``, ``dask``, ``build_workers``.
+        The CLI's options of ``vict-mc run``: ``chunk_size`` (not for a reliability study,
+        whose batches are one launch each), ``threads``, ``quiet`` (default True here),
+        ``restart``, ``dask``, ``build_workers``.
 
     Returns
     -------
@@ -155,10 +158,74 @@ def run(study: Study, out: str | Path | None = None, **options: Any) -> pd.DataF
     if (same := study.identical_instances_warning()) is not None:
         warnings.warn(same, UserWarning, stacklevel=2)
     if study.reliability is not None:
-        options.pop("chunk_size", None)
+        if options.pop("chunk_size", None):
+            raise RunError(
+                "chunk_size (--chunk-size) does not apply to a [reliability] study (each batch is one launch)"
+            )
         reliability_run.run(study, out, **options)
         return results.read_dataset(out / "instances.parquet")
     return runner.run(study, out, **options)
+
+
+def describe(study: Study, chunk_size: int | None = None) -> list[str]:
+    """What a study would run, as ``vict-mc validate`` prints it: its instances and design, its
+    random inputs, its chunks and their memory, its first instance's size, and the estimated
+    time (or, for a reliability study, its analysis: :func:`describe_reliability`).
+
+    It builds every grid point once (:func:`vict_mc.running.chunks.check`) and times a short
+    batch of the first instance here (:func:`vict_mc.running.runner.estimate`).
+
+    Parameters
+    ----------
+    study : Study
+        A validated study.
+    chunk_size : int, optional
+        Instances per kernel launch; default the study's ``chunk_size``, else the runner's.
+
+    Returns
+    -------
+    list of str
+        One line of the description each.
+    """
+    first = chunks.check(study)
+    est = runner.estimate(study, first)
+    chunk = chunk_size or study.chunk_size or runner.DEFAULT_CHUNK
+    n = study.n_instances
+    lines = [
+        f"instances {n} ({len(study.points())} grid points x {study.per_point}), design {study.design}",
+        *_random_input_lines(study),
+        f"chunks {-(-n // chunk)} of <= {chunk}, ~{est['memory_per_instance_MB'] * chunk:.0f} MB each",
+        f"first instance: {first.ndof} DOF ({first.N} sleepers, {first.K} modes), dt {first.dt:.3e} s, "
+        f"{first.n_steps} steps",
+    ]
+    if study.reliability is not None:
+        return [*lines, *describe_reliability(study)]
+    workers = est["build_workers"]
+    return [*lines, f"about {est['instance_steps']:,} instance-steps, estimated {est['estimated_s']:.0f} s on this "
+            f"machine (kernel {est['kernel_s']:.0f} s; building {est['build_s']:.0f} s of core time in {workers} "
+            f"process{'es' if workers > 1 else ''} beside it)"]  # fmt: skip
+
+
+def _random_input_lines(study: Study) -> list[str]:
+    """Every random input with its coordinates of u, its scope and its distribution."""
+    from .design.random_inputs import random_inputs
+
+    rows = random_inputs(study)
+    if not rows:
+        return ["random inputs: none"]
+    width = max(len(r["input"]) for r in rows)
+    return [f"random inputs ({len(rows)}; u of {study.layout(0).d} coordinates):"] + [
+        f"  {r['input']:<{width}}  {r['u']:<14} {r['scope']:<5} {r['distribution']}" for r in rows
+    ]
+
+
+def describe_reliability(study: Study) -> list[str]:
+    """A study's reliability analysis, one fact a line: its method and settings, its limit
+    states and their scopes, its site and pass inputs, its u-space and its budget
+    (:func:`vict_mc.design.limits.facts`)."""
+    from .design import limits
+
+    return limits.facts(study.reliability, study.layout(0))
 
 
 def model_function(
@@ -295,13 +362,13 @@ def open_run(path: str | Path) -> Run:
     Raises
     ------
     vict_mc.RunError
-        If the folder holds no finished run.
+        If the folder holds no finished run, or holds a symbolic link
+        (:func:`vict_mc.running.rundir.check_contained`).
     """
     path = Path(path)
     if not (path / "run.json").exists():
-        from .errors import RunError
-
         raise RunError(f"{path}: not a finished run folder (no run.json); run the study into it first")
+    rundir.check_contained(path)
     return Run(path)
 
 

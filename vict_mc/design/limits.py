@@ -196,6 +196,10 @@ def parse(table: Any) -> ReliabilitySpec:
         if "passes_per_year" not in table:
             raise ParameterError("reliability.sites", "needs passes_per_year (a site's risk over a year)")
         out["sites"] = _int(table, "sites", 1, 1, None)
+    n, most = out["options"].get("samples_per_level"), out["max_instances"]
+    if method.name == "subset" and n > most:  # its first level alone would be more
+        raise ParameterError("reliability.samples_per_level", f"{n:,} samples a level, more than max_instances = "
+                             f"{most:,} in all; lower it or raise max_instances")  # fmt: skip
     return ReliabilitySpec(**out)
 
 

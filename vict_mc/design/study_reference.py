@@ -27,7 +27,6 @@ from typing import Any
 
 from ..model import fields as tf
 from ..model.params import PLAUSIBLE, preset_names
-from ..model.spectra import SPECTRA
 from ..numerics import methods
 from ..numerics.sampling import DESIGNS
 from . import budget, limits, schema
@@ -186,21 +185,25 @@ def all_keys() -> list[Key]:
             for table, sub in schema.TRACK_TABLES.items():
                 out += _dataclass_keys(f"track.{table}", sub, f"track.{table}")
     for kind, cls in sorted(schema.irregularity_kinds().items()):
-        section = f"irregularity ({kind})"
-        out.append(Key(section, "kind", "str", "required", f'`"{kind}"`: {_first_line(cls)}'))
-        if kind == "profile":
-            out.append(Key(section, "file", "str", "required", field_docs(cls).get("file", "") or PROFILE_FILE_TEXT))
-        else:
-            out += _dataclass_keys(section, cls, f"irregularity.{kind}")
-        if kind == "random_profile":
-            names = ", ".join(f"`{n}`" for n in SPECTRA)
-            out = [dataclasses.replace(k, text=f"The spectrum: one of {names}.") if k.section == section
-                   and k.name == "spectrum" else k for k in out]  # fmt: skip
+        out += _kind_keys(kind, cls)
     out += _reliability_keys()
     out += _plain("report", REPORT_TEXT, schema.REPORT_KEYS, {
         "figure": "`'sweep'`", "xscale": "`'linear'`", "summary": "`trend` / `peaks`", "metrics": "all",
         "width": "`'single'`",
     })  # fmt: skip
+    return out
+
+
+def _kind_keys(kind: str, cls: type) -> list[Key]:
+    """The keys of an ``[[irregularity]]`` of one kind: ``kind``, then its study keys (its
+    fields', with their docstrings, or those of its ``key_text``; a key that is no field, such
+    as a file-based kind's ``file``, a required string)."""
+    section = f"irregularity ({kind})"
+    fields = {k.name: k for k in _dataclass_keys(section, cls, f"irregularity.{kind}")}
+    out = [Key(section, "kind", "str", "required", f'`"{kind}"`: {_first_line(cls)}')]
+    for name in cls.study_keys():
+        key = fields.get(name, Key(section, name, "str", "required", ""))
+        out.append(dataclasses.replace(key, text=cls.key_text.get(name, key.text)))
     return out
 
 
@@ -217,12 +220,6 @@ def _reliability_keys() -> list[Key]:
         out.append(Key("reliability", key, "", f"`{first.default!r}`", " ".join(texts) + stop))
     out += [Key("reliability", k, "", common[k], limits.COMMON_TEXT[k]) for k in limits.COMMON_KEYS[1:]]
     return out + [Key("reliability.limit", n, "", "required", limits.LIMIT_TEXT[n]) for n in limits.LIMIT_KEYS]
-
-
-PROFILE_FILE_TEXT = (
-    "A CSV of x [m] and z [m] (one header line allowed; z positive where the rail lies lower), "
-    "linear between its points, its end values held beyond them; relative to the study file."
-)
 
 
 def _first_line(cls: type) -> str:
@@ -250,6 +247,12 @@ def markdown() -> str:
         'table may also say `scope = "site"` (fixed over a site\'s life) or `scope = "pass"` (drawn anew at each '
         "vehicle pass); by default `[vehicle]`, `[contact]` and wheel flats are a pass's, the rest a site's (see "
         "the [reliability guide](../guides/reliability.md#site-and-pass-inputs)).",
+        "",
+        f"A study file is a regular file of UTF-8 TOML (a byte-order mark is allowed) of at most "
+        f"{schema.MAX_STUDY_BYTES // 2**20} MiB, its tables and lists nested at most {schema.MAX_DEPTH} deep; "
+        f"one instance may take at most {budget.format_count(budget.MAX_STEPS)} time steps (a run at rest "
+        "needs a `solver.run_distance_m` of millimetres). A study outside these is refused in one line "
+        "naming the file and the key.",
         "",
     ]
     current = None
@@ -291,7 +294,8 @@ SECTION_TEXT = {
     "report": "How `vict-mc report` and `vict-mc figures` present the run; it changes no number.",
     "sweep": 'A table of dotted keys to lists of values, e.g. `"vehicle.speed_kmh" = [40, 80, 120]` or '
     '`"irregularity.0.angle_rad" = [0.01, 0.02]`: the study runs every point of their cartesian '
-    "product, each with `[study] instances` replicates.",
+    f"product, each with `[study] instances` replicates; at most {budget.MAX_POINTS:,} points (a range "
+    "covered more densely is a random input, a distribution, instead).",
 }
 
 

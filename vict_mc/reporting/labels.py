@@ -14,7 +14,7 @@ words from here, so one quantity reads the same everywhere and is shown in one u
 Inputs are keyed by their dotted study path (``track.Kp``, ``track.damaged_fastenings.count``,
 ``irregularity.0.angle_rad``: an irregularity's keys by its kind, which the study gives), the
 per-sleeper summaries and governing-sleeper columns of ``instances.parquet`` by their column.
-Metrics take the labels of the metric table (:mod:`vict_mc.engine.metrics`).
+Metrics take the labels and units of the table of metrics (:mod:`vict_mc.engine.metric_table`).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 
+from ..engine.metric_table import SLEEPER, metric_spec
 from ..model.params import G_ACC
 
 DIMENSIONLESS = "–"
@@ -145,12 +146,9 @@ _SUPPORTS = {
     "spacing_after_m": ("spacing to the sleeper after", "m"),
     "gap_m": ("void gap under the sleeper", "mm", 1e3), "damaged": ("fastening damaged (1/0)", DIMENSIONLESS),
     "voided": ("sleeper voided (1/0)", DIMENSIONLESS), "rail_length_m": ("modelled rail length", "m"),
-    "rail_seat_force_max_kN": ("peak rail-seat force", "kN"),
-    "sleeper_displacement_max_mm": ("peak sleeper displacement", "mm"),
-    "sleeper_accel_max_g": ("peak sleeper acceleration", "g"), "ballast_force_max_kN": ("peak ballast force", "kN"),
-    "subgrade_force_max_kN": ("peak subgrade force", "kN"),
 }  # fmt: skip
-"""Columns of ``supports.parquet`` (one row per sleeper; its properties take the track's labels)."""
+"""Columns of ``supports.parquet`` that are no metric (one row per sleeper; its properties take the
+track's labels, its metrics the table of metrics')."""
 
 _HISTORIES = {
     "rail_disp_m": ("rail deflection", "mm", 1e3), "rail_acc_m_s2": ("rail acceleration", "m/s^2"),
@@ -160,8 +158,6 @@ _HISTORIES = {
 }  # fmt: skip
 """History channels at a probe (``<channel>_p<k>``), :func:`vict_mc.running.tables.history_frame`."""
 
-_METRIC_UNITS = {"kN": "kN", "g": "g", "mm": "mm", "ms": "ms"}
-
 
 def _entry(spec: tuple) -> Quantity:
     name, unit, *scale = spec
@@ -170,28 +166,13 @@ def _entry(spec: tuple) -> Quantity:
     return _si(name, unit)
 
 
-_METRIC_NAMES = {
-    "p1_kN": "P1 force", "p2_kN": "P2 force", "p1_time_ms": "time of P1", "p2_time_ms": "time of P2",
-    "force_max_kN": "peak wheel/rail force", "force_min_kN": "minimum wheel/rail force",
-    "contact_loss_ms": "time without contact", "wheelset_accel_max_g": "peak wheelset acceleration",
-    "rail_accel_max_g": "peak rail acceleration", "sleeper_accel_max_g": "peak sleeper acceleration",
-    "ballast_accel_max_g": "peak ballast acceleration", "rail_deflection_max_mm": "peak rail deflection",
-    "pad_force_max_kN": "peak rail pad force", "ballast_force_max_kN": "peak ballast force",
-    "subgrade_force_max_kN": "peak subgrade force", "carbody_accel_max_g": "peak car body acceleration",
-    "rail_seat_force_max_kN": "peak rail-seat force, any sleeper",
-}  # fmt: skip
-"""The metric columns' names, until the metric table of :mod:`vict_mc.engine.metrics` gives them."""
-
-
-def _metric(column: str) -> Quantity | None:
-    m = re.fullmatch(r"(p[12])_w(\d+)_kN", column)
-    if m:
-        return Quantity(f"{m.group(1).upper()}, wheelset {m.group(2)}", "kN")
-    names = _METRIC_NAMES
-    if column in names:
-        unit = column.rsplit("_", 1)[-1]
-        return Quantity(names[column], _METRIC_UNITS.get(unit, ""))
-    return None
+def _metric(column: str, table: str) -> Quantity | None:
+    """A metric column's name and unit from the table of metrics (a ``supports`` column: the
+    sleeper's own metric of that name)."""
+    spec = metric_spec(column, SLEEPER if table == "supports" else None)
+    if spec is None:
+        return None
+    return Quantity(spec.label_of(column), spec.unit)
 
 
 def _history(column: str) -> Quantity | None:
@@ -270,11 +251,7 @@ def _lookup(column: str, kinds: tuple[str, ...], table: str) -> Quantity:
         return _entry(_SUPPORTS[column])
     if table == "supports" and column in _SECTIONS["track"]:  # a sleeper's own property (Kp, Mb, ...)
         return _entry(_SECTIONS["track"][column])
-    for find in (_metric, _history):
-        q = find(column)
-        if q is not None:
-            return q
-    return _input(column, kinds) or _humane(column)
+    return _metric(column, table) or _history(column) or _input(column, kinds) or _humane(column)
 
 
 def kinds_of(study) -> tuple[str, ...]:

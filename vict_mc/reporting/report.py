@@ -41,7 +41,7 @@ import pandas as pd
 
 from ..design.random_inputs import random_inputs
 from ..design.study import Study, load_run_study
-from ..engine.metrics import SUMMARY_METRICS
+from ..engine.metric_table import summary_metrics
 from ..errors import RunError
 from ..numerics import stats
 from ..running import reliability_run, results, rundir
@@ -58,7 +58,9 @@ HEADLINE_QUANTILES = (0.5, 0.99, 0.999)
 
 def load_run(run_dir: Path) -> tuple[Study, pd.DataFrame]:
     """The study and instances table of a run; a part file made by other code than the run's
-    is a :class:`RunError` (:func:`vict_mc.running.rundir.check_part`), not mixed into the table."""
+    is a :class:`RunError` (:func:`vict_mc.running.rundir.check_part`), not mixed into the table,
+    and so is a run folder holding a symbolic link (:func:`vict_mc.running.rundir.check_contained`)."""
+    rundir.check_contained(Path(run_dir))  # it lists and reads the tables, and writes RUN/report
     study = load_run_study(run_dir)
     rundir.check_parts(Path(run_dir))
     df = results.read_dataset(run_dir / "instances.parquet")
@@ -86,7 +88,7 @@ def make_report(run_dir: Path, out: Path | None = None, progress: Callable[[str]
         if estimates is not None:  # Markov-chain samples, not a sample of the inputs: no statistics of them
             return _reliability_report(out, run_dir, study, df, estimates, done, tell)
         data = trusted(df)
-        metrics = [c for c in SUMMARY_METRICS if c in data and finite(data[c]).any()]
+        metrics = [c for c in summary_metrics() if c in data and finite(data[c]).any()]
         supports_path = run_dir / "supports.parquet"
         supports = results.read_dataset(supports_path) if supports_path.exists() else None
         ctx = Context(out, study, df, data, metrics, Counts.of(df, metrics), supports, done)

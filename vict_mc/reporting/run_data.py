@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from ..design.study import Study
-from ..engine.metrics import METRIC_COLUMNS
+from ..engine.metric_table import LABELS, metric_spec
 from ..running import results, rundir
 from ..running.chunks import chunk_ranges
 
@@ -49,7 +49,7 @@ def status_class(status: pd.Series) -> pd.Series:
 def trusted(df: pd.DataFrame) -> pd.DataFrame:
     """The run's table with every metric of a warned or failed instance set to NaN (missing)."""
     out = df.copy()
-    cols = [c for c in METRIC_COLUMNS if c in out and c not in ("impact_wheel", "impact_passages")]
+    cols = [c for c in out if metric_spec(c) is not None and c not in LABELS]  # a train's wheels too
     out[cols] = out[cols].apply(pd.to_numeric, errors="coerce").astype(float)
     out.loc[status_class(df["status"]) != "ok", cols] = np.nan
     return out

@@ -33,6 +33,7 @@ from . import labels
 if TYPE_CHECKING:
     from matplotlib.text import Text
 
+
 MM = 1 / 25.4
 """One millimetre in inches."""
 SINGLE_COLUMN = 90 * MM

@@ -59,7 +59,7 @@ import pandas as pd
 from ..design.study import Study, StudySource
 from ..engine import runtime
 from ..errors import RunError
-from . import chunks, provenance
+from . import chunks, processes, provenance
 
 if TYPE_CHECKING:
     from distributed import Client, WorkerPlugin
@@ -144,7 +144,8 @@ def _client(options: Options) -> Iterator[Client]:
 
     address, n = options.address, local_workers(options.address)
     if n is not None:
-        with warnings.catch_warnings():
+        processes.start_resource_tracker()  # quiet, before the nannies make their queues
+        with warnings.catch_warnings(), processes.sigint_held():  # Ctrl-C is the client's alone
             if not options.verbose:  # "port 8787 is already in use": another one is taken, and printed
                 warnings.simplefilter("ignore")
             local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -459,9 +460,9 @@ def _restore_malloc_thresholds() -> None:
 
     Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``
     (``distributed.nanny.pre-spawn-environ``), which also freezes glibc's mmap threshold at
-    128 KiB: every array above that is mmap'ed and page-faulted afresh. Building instances
-    (assembly, statics) took 1.6-1.9x as long in such a worker as in a plain process (measured on
-    the 2-core machine of docs/cluster.md); large thresholds restore the plain-process speed."""
+    128 KiB: every array above that is mmap'ed and page-faulted afresh, which slows building
+    instances (assembly, statics) in such a worker (reports/performance_log.md); large thresholds
+    restore the plain-process speed."""
     if "MALLOC_TRIM_THRESHOLD_" not in os.environ or not sys.platform.startswith("linux"):
         return
     try:

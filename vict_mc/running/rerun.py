@@ -20,7 +20,6 @@ import pandas as pd
 from ..design.study import load_run_study
 from ..engine import metrics
 from ..engine.batch import run_models
-from ..engine.metrics import METRIC_COLUMNS
 from ..errors import RunError
 from ..model.assembly import assemble
 from ..model.params import Histories
@@ -32,6 +31,7 @@ def main(run_dir: Path, instance: int, histories: bool, output_every: int | None
     """Re-run ``instance`` of the run in ``run_dir``; with ``histories``, write them to
     ``RUN/rerun/instance-NNNNNN/histories.parquet``, every ``output_every``-th step (default the
     study's ``solver.output_every``). Returns 0 if the metrics are the stored ones, else 1."""
+    rundir.check_contained(run_dir)  # it reads the tables and writes under RUN/rerun
     study = load_run_study(run_dir)
     _note_other_code(run_dir)
     if not 0 <= instance < study.n_instances:
@@ -49,8 +49,8 @@ def main(run_dir: Path, instance: int, histories: bool, output_every: int | None
     stored = table[table["instance"] == instance]
     same = True
     print(f"instance {instance}: metric, stored, re-run")
-    for key in METRIC_COLUMNS:
-        old = float(stored[key].iloc[0]) if len(stored) else math.nan
+    for key in fresh:  # every metric column, a train's wheels' too
+        old = float(stored[key].iloc[0]) if len(stored) and key in stored else math.nan
         new = float(fresh[key])
         ok = (math.isnan(old) and math.isnan(new)) or old == new
         same &= ok
