@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from ..numerics import methods
-from . import style
+from . import labels, style
 
 WARNED_SHARE = 0.1
 """A warning kind carried by more than this share of the failure samples gets a sentence."""
@@ -66,7 +66,7 @@ def _at(e: dict, study) -> str:
 
 
 def _label(e: dict, study) -> str:
-    return ", ".join(f"{k} = {v:g}" for k, v in e["point"].items()) if e["point"] else study.name
+    return ", ".join(labels.value_text(k, v, study) for k, v in e["point"].items()) if e["point"] else study.name
 
 
 def _estimates(estimates: list[dict]) -> pd.DataFrame:
@@ -238,8 +238,8 @@ def _exceedance_figure(estimates: list[dict], study, save: Callable) -> Path:
             ax.set_xlabel(f"threshold: {style.label(metric)}")
         else:
             ax.invert_xaxis()
-            ax.set_xlabel("margin g = min over limits of 1 - metric/threshold")
-        ax.set_ylabel("probability of exceeding it")
+            ax.set_xlabel("margin g = min over limits of 1 - metric/threshold [–]")
+        ax.set_ylabel("probability of exceeding it [–]")
         ax.set_title(f"Exceedance{_at(e, study)}", fontsize="medium")
         ax.legend(fontsize="small", loc="lower left")
         return save(fig, "reliability_exceedance")
@@ -261,7 +261,47 @@ def _fragility_figure(estimates: list[dict], study, save: Callable) -> Path:
             ax.fill_between(x, np.maximum(lo, 1e-300), hi, alpha=0.2, color=line.get_color())
         ax.fill_between([], [], color="0.6", alpha=0.3, label="95 % intervals")  # the legend entry in neutral grey
         ax.set_xlabel(style.label(key))
-        ax.set_ylabel(f"probability of {study.reliability.failure_text()}")
-        ax.set_title(f"Fragility against {style.label(key)}", fontsize="medium")
+        ax.set_ylabel("probability of failure [–]")
+        ax.set_title(f"Fragility against {labels.quantity(key, study).name}", fontsize="medium")
         ax.legend(fontsize="small")
         return save(fig, "reliability_fragility")
+
+
+def headline(estimates: list[dict[str, Any]], study) -> str:
+    """The report's opening answer (Markdown): per grid point pf per pass with its interval, β,
+    the coefficient of variation and whether it converged; the risk per site-year where the study
+    gives passes per year."""
+    spec = study.reliability
+    lines = [f"**The question.** The probability that one vehicle pass over a site drawn from the population "
+             f"fails, `{spec.failure_text()}` ({methods.get(spec.method).description}).", "", "**The answers:**",
+             ""]  # fmt: skip
+    for e in estimates:
+        lo, hi = e["pf_ci95"]
+        where = f"at {_label(e, study)}: " if e["point"] else ""
+        text = (
+            f"- {where}pf = {e['pf']:.3g} [95 %: {lo:.3g}, {hi:.3g}] per pass, β = {e['beta']:.3g}, CoV {e['cov']:.2g}"
+        )
+        text += ", converged" if e.get("converged", True) else ", **not converged** (the budget ran out)"
+        y = e.get("site_year", {})
+        if "p_exceed" in y:
+            ylo, yhi = y["p_exceed_ci95"]
+            text += (f"; per site and year ({y['passes_per_year']:g} passes): {y['p_exceed']:.3g} "
+                     f"[{ylo:.3g}, {yhi:.3g}]")  # fmt: skip
+        lines.append(text + ".")
+    return "\n".join(lines)
+
+
+CAPTIONS = {
+    "reliability_exceedance": "The probability that the metric exceeds a threshold, from every level's samples, "
+    "with its 95 % band: per vehicle pass and, where the study gives traffic, per site-year; the points are the "
+    "levels' thresholds and the dashed line the limit, where the curve gives pf. Read off the threshold for a "
+    "probability you accept.",
+    "reliability_fragility": "The failure probability against the swept input (log axis), with its 95 % band: "
+    "where the band is wide, the estimate there is uncertain.",
+}
+"""What each figure of the section shows and how to read it."""
+
+
+def caption(stem: str) -> str:
+    """The caption of the section's figure ``stem``."""
+    return CAPTIONS.get(stem, "")
