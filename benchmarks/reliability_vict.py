@@ -80,7 +80,8 @@ def cpu_name() -> str:
 
 def level_row(k: int, lv: dict) -> str:
     acc = lv["acceptance_rate"]
-    return (f"| {k} | {lv.get('threshold_p2_kN', float('nan')):.1f} | {lv['conditional_probability']:.3g} | "
+    threshold = next((v for key, v in lv.items() if key.startswith("threshold_")), float("nan"))  # the one limit's
+    return (f"| {k} | {threshold:.1f} | {lv['conditional_probability']:.3g} | "
             f"{'-' if acc is None else f'{acc:.2f}'} |")  # fmt: skip
 
 
