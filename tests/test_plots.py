@@ -37,7 +37,7 @@ def test_a_simulation_plot_draws_every_wheel_and_marks_p1_on_its_force_and_p2_on
     assert isinstance(fig, Figure)
     (ax,) = fig.axes
     drawn = lines(ax)
-    t = sim.histories["t_s"].to_numpy()
+    t = sim.histories["t_s"].to_numpy() * 1e3  # drawn in ms, as every history
     for k in (1, 2, 3, 4):
         np.testing.assert_array_equal(drawn[f"wheelset {k}"].get_ydata(), sim.histories[f"force_w{k}_kN"])
     m = sim.metrics
@@ -49,7 +49,8 @@ def test_a_simulation_plot_draws_every_wheel_and_marks_p1_on_its_force_and_p2_on
     assert np.interp(p1.get_xdata()[0], t, force) == pytest.approx(m["p1_kN"], rel=1e-3)
     (slow,) = [line for name, line in drawn.items() if "low-passed at 100 Hz" in name]
     assert np.interp(p2.get_xdata()[0], t, slow.get_ydata()) == pytest.approx(m["p2_kN"], rel=0.01)
-    assert ax.get_xlabel() == "time [s]" and ax.get_ylabel() == "wheel/rail force [kN]"
+    assert ax.get_xlabel() == "time [ms]" and ax.get_ylabel() == "wheel/rail force [kN]"
+    assert p1.get_color() == style.color("p1_kN") and p2.get_color() == style.color("p2_kN")
 
 
 def test_a_simulation_without_histories_is_refused_in_one_line(sim):
@@ -63,10 +64,10 @@ def test_a_run_plot_draws_the_ok_instances_distribution_and_their_exceedance(run
     fig = run.plot("p2_kN")
     dens, exc = fig.axes
     assert dens.get_xlabel() == exc.get_xlabel() == style.label("p2_kN") == "P2 force [kN]"
-    assert exc.get_yscale() == "log" and exc.get_ylabel() == "exceedance probability"
+    assert exc.get_yscale() == "log" and exc.get_ylabel() == "exceedance probability per instance [–]"
     ok = np.sort(table.loc[table["status"] == "ok", "p2_kN"].to_numpy(float))
     assert fig._suptitle.get_text().startswith(f"{len(ok)} of {len(table)} instances")
-    curve = lines(exc)["P(p2_kN > level)"]
+    curve = lines(exc)["P(P2 force > level)"]
     levels, p = curve.get_xdata(), curve.get_ydata()
     np.testing.assert_array_equal(levels, ok[:-1])  # every level below the largest, where P > 0
     np.testing.assert_allclose(p, (len(ok) - np.arange(1, len(ok))) / len(ok))
@@ -83,7 +84,7 @@ def test_plot_along_rail_draws_each_sleepers_median_and_quantile_against_positio
     fig = run.plot_along_rail(["rail_seat_force_max_kN", "ballast_force_max_kN"], quantiles=(0.5, 0.9))
     top, bottom = fig.axes
     assert top.get_ylabel() == "peak rail-seat force [kN]" and bottom.get_ylabel() == "peak ballast force [kN]"
-    assert bottom.get_xlabel() == "position on the rail [m]"
+    assert bottom.get_xlabel() == "position along the rail [m]"
     by = sup.groupby("sleeper")
     for ax, column in ((top, "rail_seat_force_max_kN"), (bottom, "ballast_force_max_kN")):
         drawn = lines(ax)

@@ -194,6 +194,20 @@ def _validate(args) -> int:
     return 0
 
 
+def _print_random_inputs(study) -> None:
+    """Every random input with its coordinates of u and its distribution (``vict-mc validate``)."""
+    from .design.random_inputs import random_inputs
+
+    rows = random_inputs(study)
+    if not rows:
+        print("  random inputs: none")
+        return
+    print(f"  random inputs ({len(rows)}; u of {study.layout(0).d} coordinates):")
+    width = max(len(r["input"]) for r in rows)
+    for r in rows:
+        print(f"    {r['input']:<{width}}  {r['u']:<14} {r['scope']:<5} {r['distribution']}")
+
+
 def _rerun(args) -> int:
     from .running import rerun
 
@@ -205,18 +219,32 @@ def _figures(args) -> int:
 
     readme = figure_set(args.folder, args.out, restart=args.restart)
     print(f"figures -> {readme}")
+    _figure_warnings(args.out)
     return 0
 
 
+def _figure_warnings(folder: Path) -> None:
+    """What the figure check finds in the figures just written (vict_mc.reporting.figcheck)."""
+    from .reporting import figcheck
+
+    for png in sorted(Path(folder).glob("*.png")):
+        for problem in figcheck.check_file(png):
+            print(f"vict-mc: warning: figure {problem}", file=sys.stderr)
+
+
 def _report(args) -> int:
-    from .reporting.report import make_report
+    from .reporting.report import make_report, unfinished
 
     t0 = time.perf_counter()
 
     def done(section: str) -> None:
         print(f"  {time.perf_counter() - t0:5.1f} s  {section}", file=sys.stderr, flush=True)
 
-    print(f"report -> {make_report(args.run_dir, args.out, progress=None if args.quiet else done)}")
+    path = make_report(args.run_dir, args.out, progress=None if args.quiet else done)
+    print(f"report -> {path}")
+    _figure_warnings(path.parent)
+    for note in unfinished(args.run_dir):  # the report says it too, in its first lines
+        print(f"vict-mc: warning: {note}", file=sys.stderr)
     return 0
 
 

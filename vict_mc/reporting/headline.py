@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import labels
+
 HEADLINE = ("p1_kN", "p2_kN")
 """The metrics a run's last lines show."""
 MAX_LISTED = 8
@@ -41,10 +43,17 @@ def lines(table: pd.DataFrame, sweep: list[str], random: bool, out: Path) -> lis
 
 
 def _name(row: pd.Series, sweep: list[str]) -> str:
+    """An instance by its swept values, in the report's words: ``pad stiffness 60 MN/m``."""
     if not sweep:
         return f"instance {row['instance']}"
-    return ", ".join(f"{key} = {row[key]:g}" if isinstance(row[key], float) else f"{key} = {row[key]}"
-                     for key in sweep)  # fmt: skip
+    return ", ".join(_value(key, row[key]) for key in sweep)
+
+
+def _value(key: str, value) -> str:
+    q = labels.quantity(key)
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        return f"{q.name} {value}"
+    return q.value_text(value) if q.unit in (labels.COUNT, labels.DIMENSIONLESS) else f"{q.name} {q.value_text(value)}"
 
 
 def _forces(row: pd.Series) -> str:
