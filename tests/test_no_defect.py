@@ -10,7 +10,7 @@ import pytest
 
 from vict_mc.cli import main
 from vict_mc.design.study import load_study
-from vict_mc.engine import metrics
+from vict_mc.engine import load_stats, metrics
 from vict_mc.engine.batch import run_models
 from vict_mc.model.assembly import NO_DEFECT_RUN_M, SMOOTH_RUN_M, assemble, geometry
 
@@ -76,5 +76,5 @@ def test_a_random_profile_alone_gives_a_finite_load_factor_and_force_quantiles(t
     assert math.isnan(row["p1_kN"]) and math.isnan(row["p2_kN"]) and metrics.instance_warnings(raw, row) == ()
     assert 1.0 < row["dynamic_load_factor"] == pytest.approx(row["force_max_kN"] * 1e3 / m.P0, rel=1e-12)
     assert m.P0 / 1e3 < row["force_q99_kN"] < row["force_q999_kN"] <= row["force_max_kN"]
-    later = raw.forces[raw.t_hist >= metrics.QUANTILE_SKIP_S].ravel()
+    later = raw.forces[raw.t_hist >= load_stats.QUANTILE_SKIP_S].ravel()
     assert later.size > 5_000 and row["force_q999_kN"] == pytest.approx(np.quantile(later, 0.999) / 1e3)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..model.params import G_ACC
+from . import load_stats
 
 INSTANCE, WHEEL, SLEEPER = "instance", "wheel", "sleeper"
 """The kinds of metric: one value an instance (a column of ``instances.parquet``), one a wheel
@@ -132,18 +133,12 @@ def _wheel_pattern(template: str) -> re.Pattern:
     return re.compile(re.escape(head) + r"(\d+)" + re.escape(tail))
 
 
-def _metrics_fn(name: str, index: int | None = None) -> Callable[[Any], float]:
-    """A post-processing metric's compute function: ``vict_mc.engine.metrics.<name>(raw)`` (its
-    entry ``index`` where it returns several), imported when first called (metrics imports
-    this table)."""
+def _quantile(index: int) -> Callable[[Any], float]:
+    """The compute function of entry ``index`` of :func:`load_stats.force_quantiles` (q0.99, q0.999)."""
 
     def compute(raw) -> float:
-        from . import metrics
+        return float(load_stats.force_quantiles(raw)[index])
 
-        value = getattr(metrics, name)(raw)
-        return float(value if index is None else value[index])
-
-    compute.__qualname__ = f"metrics.{name}" + ("" if index is None else f"[{index}]")
     return compute
 
 
@@ -196,15 +191,15 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("carbody_accel_max_g", "peak car body acceleration", "g", kernel="met.carbody_acc_max", start=0.0,
                doc="The largest |acceleration| of any car body."),
     # post-processing that answers without a discrete defect (a random profile alone) too
-    MetricSpec("dynamic_load_factor", "dynamic load factor", "", compute=_metrics_fn("dynamic_load_factor"),
+    MetricSpec("dynamic_load_factor", "dynamic load factor", "", compute=load_stats.dynamic_load_factor,
                doc="The peak wheel/rail force of any wheel (force_max_kN, full rate) over the static wheel load "
-                   "P0 (vict_mc.engine.metrics.dynamic_load_factor)."),
-    MetricSpec("force_q99_kN", "wheel/rail force, 99 % quantile", "kN", compute=_metrics_fn("force_quantiles", 0),
+                   "P0 (vict_mc.engine.load_stats.dynamic_load_factor)."),
+    MetricSpec("force_q99_kN", "wheel/rail force, 99 % quantile", "kN", compute=_quantile(0),
                doc="The 0.99 quantile of every wheel's force at every decimated history sample after the start's "
-                   "transient (vict_mc.engine.metrics.force_quantiles)."),
+                   "transient (vict_mc.engine.load_stats.force_quantiles)."),
     MetricSpec("force_q999_kN", "wheel/rail force, 99.9 % quantile", "kN",
-               compute=_metrics_fn("force_quantiles", 1),
-               doc="The 0.999 quantile of the same samples (vict_mc.engine.metrics.force_quantiles)."),
+               compute=_quantile(1),
+               doc="The 0.999 quantile of the same samples (vict_mc.engine.load_stats.force_quantiles)."),
     MetricSpec("rail_seat_force_max_kN", "peak rail-seat force, any sleeper", "kN", kernel="sleeper.rail_seat_force",
                over="sleepers", doc="The largest rail-seat (pad) force of any sleeper of the model: that of the "
                                     "governing sleeper."),
