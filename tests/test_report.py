@@ -119,7 +119,10 @@ def test_sweep_reports_every_metric_with_bands(tmp_path):
     assert main(["run", str(study), "--out", str(tmp_path / "run"), "--quiet"]) == 0
     assert main(["report", str(tmp_path / "run"), "--out", str(tmp_path / "report")]) == 0
     s = pd.read_csv(tmp_path / "report" / "sweep_summary.csv")
-    assert sorted(set(s["vehicle.speed_kmh"])) == [40, 100] and (s["n"] == 4).all()
+    assert sorted(set(s["vehicle.speed_kmh"])) == [40, 100] and (s["n"] + s["n_missing"] == 4).all()
+    # the force quantiles start 0.1 s in (load_stats.QUANTILE_SKIP_S): the 100 km/h runs end before
+    short = s["metric"].isin(["force_q99_kN", "force_q999_kN"]) & (s["vehicle.speed_kmh"] == 100)
+    assert (s.loc[~short, "n"] == 4).all() and (s.loc[short, "n_missing"] == 4).all()
     for group in ("forces", "accelerations", "deflections", "times"):  # one figure a metric group
         assert (tmp_path / "report" / f"sweep_{group}.png").exists(), group
     shown = figcheck.read(tmp_path / "report" / "sweep_forces.png")
@@ -441,7 +444,9 @@ def test_the_along_the_rail_table_is_the_quantiles_of_supports_parquet(report_di
         for q in (0.5, 0.99):
             direct = sup.groupby("sleeper")[col].quantile(q)
             np.testing.assert_allclose(table[f"{col}_q{q:g}"], direct.loc[table.index], rtol=1e-12)
-    assert (table["n"] == len(ok)).all()
+    # every ok instance that has the sleeper (the run, and so the rail, is longer at higher speed)
+    assert (table["n"] == sup.groupby("sleeper")["instance"].nunique().loc[table.index]).all()
+    assert table["n"].max() == len(ok)
     api = along_rail(vm.open_run(report_dir.parent / "run").supports, ok).set_index("sleeper")
     pd.testing.assert_frame_equal(api, table, check_exact=False, rtol=1e-12, check_dtype=False)
     assert "along_rail.png" in (report_dir / "report.md").read_text()

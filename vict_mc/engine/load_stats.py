@@ -20,17 +20,26 @@ of its periods. The car body's bounce (about 1 Hz) is slower, but moves the whee
 little (it is carried through the soft secondary suspension)."""
 
 
+QUANTILE_EVERY_STEPS = 10
+"""The quantiles take the history samples at the time steps that are multiples of this (all of
+them at the default ``output_every`` of 10): so that a rerun with full-rate histories
+(``--output-every 1``, or 2 or 5) reproduces its stored quantiles exactly."""
+
+
 def force_quantiles(raw, levels: Sequence[float] = (0.99, 0.999)) -> np.ndarray:
     """Quantiles [N] of the wheel-rail force along the run: every wheel's force at every
-    sample of the decimated histories (one every ``solver.output_every`` steps) from
-    :data:`QUANTILE_SKIP_S` on, pooled over the wheels. NaN if no sample is left.
+    sample of the decimated histories (one every ``solver.output_every`` steps) at a step that
+    is a multiple of :data:`QUANTILE_EVERY_STEPS`, from :data:`QUANTILE_SKIP_S` on, pooled over
+    the wheels. NaN if no sample is left.
 
     Decimated samples are sound for quantiles: each is a sample of the same force at a time
     fixed by the step count, not by the force, so the decimated set has the same distribution
     along the run as the full-rate one, only fewer samples (and neighbouring full-rate samples,
     10 steps apart by default, are nearly the same value anyway). The peak, where decimation
     would under-read, is taken at full rate by the kernel (``force_max_kN``)."""
-    keep = raw.t_hist >= QUANTILE_SKIP_S
+    every = raw.model.case.solver.output_every
+    steps = np.arange(len(raw.t_hist)) * every
+    keep = (raw.t_hist >= QUANTILE_SKIP_S) & (steps % QUANTILE_EVERY_STEPS == 0)
     x = raw.forces[keep].ravel()
     if x.size == 0 or not np.all(np.isfinite(x)):
         return np.full(len(levels), np.nan)

@@ -153,7 +153,7 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("impact_wheel", "reported wheelset", "", doc="The wheelset of p1_kN and p2_kN (0: none)."),
     MetricSpec("impact_passages", "passages over the defect", "",
                doc="Passages of the reported wheel with a P1 (a wheel flat meets the rail once a turn)."),
-    MetricSpec("p1_landing", "P1 is a landing", "",
+    MetricSpec("p1_landing", "P1 a landing (1/0)", "",
                doc="1 where the reported wheel was off the rail in P1's lead-up, so that its P1 is the force of "
                    "its landing from a flight over the defect's start (vict_mc.engine.metrics.landing_flight), "
                    "0 where not, NaN without a P1."),

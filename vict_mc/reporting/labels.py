@@ -172,7 +172,7 @@ def _metric(column: str, table: str) -> Quantity | None:
     spec = metric_spec(column, SLEEPER if table == "supports" else None)
     if spec is None:
         return None
-    return Quantity(spec.label_of(column), spec.unit)
+    return Quantity(spec.label_of(column), spec.unit or DIMENSIONLESS)  # a ratio or a flag: [–]
 
 
 def _history(column: str) -> Quantity | None:
