@@ -224,7 +224,9 @@ def _size_key(case: Case, s: Sizes) -> str:
     if sol.run_distance_m is not None:
         return "solver.run_distance_m"
     discrete = [(item.position_m, j) for j, item in enumerate(case.irregularities) if item.discrete]
-    return f"irregularity.{max(discrete)[1]}.position_m" if discrete else "solver.margin_m"
+    if discrete:
+        return f"irregularity.{max(discrete)[1]}.position_m"
+    return "solver.run_distance_m" if case.irregularities else "solver.margin_m"  # the 30 m default run
 
 
 def format_count(n: float) -> str:
