@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..model.params import G_ACC
+from . import load_stats
 
 INSTANCE, WHEEL, SLEEPER = "instance", "wheel", "sleeper"
 """The kinds of metric: one value an instance (a column of ``instances.parquet``), one a wheel
@@ -132,6 +133,15 @@ def _wheel_pattern(template: str) -> re.Pattern:
     return re.compile(re.escape(head) + r"(\d+)" + re.escape(tail))
 
 
+def _quantile(index: int) -> Callable[[Any], float]:
+    """The compute function of entry ``index`` of :func:`load_stats.force_quantiles` (q0.99, q0.999)."""
+
+    def compute(raw) -> float:
+        return float(load_stats.force_quantiles(raw)[index])
+
+    return compute
+
+
 _MONITORED = "at the monitored sleepers (``metrics.monitor_half_width_m`` either side of the defect)"
 
 METRICS: tuple[MetricSpec, ...] = (
@@ -143,6 +153,10 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("impact_wheel", "reported wheelset", "", doc="The wheelset of p1_kN and p2_kN (0: none)."),
     MetricSpec("impact_passages", "passages over the defect", "",
                doc="Passages of the reported wheel with a P1 (a wheel flat meets the rail once a turn)."),
+    MetricSpec("p1_landing", "P1 a landing (1/0)", "",
+               doc="1 where the reported wheel was off the rail in P1's lead-up, so that its P1 is the force of "
+                   "its landing from a flight over the defect's start (vict_mc.engine.metrics.landing_flight), "
+                   "0 where not, NaN without a P1."),
     MetricSpec("p1_max_kN", "largest P1 force of any wheel", "kN",
                doc="The largest P1 over every wheel of the vehicle or train (NaN only if no wheel has one): "
                    "the P1 of a vehicle's (or train's) pass."),
@@ -176,6 +190,16 @@ METRICS: tuple[MetricSpec, ...] = (
                doc=f"The largest ballast-subgrade force {_MONITORED}, compression positive."),
     MetricSpec("carbody_accel_max_g", "peak car body acceleration", "g", kernel="met.carbody_acc_max", start=0.0,
                doc="The largest |acceleration| of any car body."),
+    # post-processing that answers without a discrete defect (a random profile alone) too
+    MetricSpec("dynamic_load_factor", "dynamic load factor", "", compute=load_stats.dynamic_load_factor,
+               doc="The peak wheel/rail force of any wheel (force_max_kN, full rate) over the static wheel load "
+                   "P0 (vict_mc.engine.load_stats.dynamic_load_factor)."),
+    MetricSpec("force_q99_kN", "wheel/rail force, 99 % quantile", "kN", compute=_quantile(0),
+               doc="The 0.99 quantile of every wheel's force at every decimated history sample after the start's "
+                   "transient (vict_mc.engine.load_stats.force_quantiles)."),
+    MetricSpec("force_q999_kN", "wheel/rail force, 99.9 % quantile", "kN",
+               compute=_quantile(1),
+               doc="The 0.999 quantile of the same samples (vict_mc.engine.load_stats.force_quantiles)."),
     MetricSpec("rail_seat_force_max_kN", "peak rail-seat force, any sleeper", "kN", kernel="sleeper.rail_seat_force",
                over="sleepers", doc="The largest rail-seat (pad) force of any sleeper of the model: that of the "
                                     "governing sleeper."),
@@ -196,7 +220,7 @@ METRICS: tuple[MetricSpec, ...] = (
 """The built-in metrics, in the order of their columns (and, for what the kernel keeps, of
 its slots: the per-wheel slots first)."""
 
-LABELS = ("impact_wheel", "impact_passages")
+LABELS = ("impact_wheel", "impact_passages", "p1_landing")
 """The columns that label an instance's impact rather than measure it (a report does not
 summarise them)."""
 
