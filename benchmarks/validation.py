@@ -238,7 +238,7 @@ def _formula_crossover() -> float:
         p1, p2 = jenkins(_P0(Mw), ANGLE_RAD, m.v, Mw / 2, e)
         return p2 - p1
 
-    lo, hi = MASSES_KG[0], 20000.0
+    lo, hi = MASSES_KG[0], 2 * MASSES_KG[-1]  # the grid's masses, and as far again
     return optimize.brentq(gap, lo, hi, xtol=1.0) if gap(lo) < 0 < gap(hi) else math.nan
 
 

@@ -2,6 +2,7 @@
 a deterministic and resumable subset simulation on the VICT model, each stored instance
 reproducible from its u, a random threshold as one more coordinate, and risk per year."""
 
+import dataclasses
 import json
 import math
 import os
@@ -128,6 +129,26 @@ def test_inputs_take_their_default_scope_and_validate_says_each_one_line_per_fac
     assert any("conditional quantile of vehicle.speed_kmh" in line for line in lines)
     assert any(line.startswith("note: p2_kN is one wheel's") for line in lines)
     assert all("\n" not in line for line in lines)
+
+
+def test_a_limit_on_every_wheels_p2_says_how_many_wheelsets_the_run_lets_pass_the_defect(tmp_path):
+    from vict_mc.design import limits
+    from vict_mc.model.assembly import defect_coverage, geometry
+
+    path = study_file(tmp_path)
+    path.write_text(path.read_text().replace('metric = "p2_kN"', 'metric = "p2_max_kN"'))
+    study = load_study(path)
+    case = study.case()
+    passed, total, run_all = defect_coverage(case)
+    offsets = np.asarray(case.wheel_offsets)
+    assert (passed, total) == (1, 4) and run_all > geometry(case)[1] + offsets[-1] - offsets[1]
+    note = limits.coverage_note(study.reliability, (passed, total, run_all))
+    assert note.startswith("p2_max_kN is the largest over the wheelsets that pass the defect within the run: 1 of 4")
+    assert f"note: {note}" in limits.facts(study.reliability, study.layout(0), study.defect_coverage())
+    longer = dataclasses.replace(case, solver=dataclasses.replace(case.solver, run_distance_m=run_all))
+    shorter = dataclasses.replace(case, solver=dataclasses.replace(case.solver, run_distance_m=run_all - 0.01))
+    assert defect_coverage(longer)[:2] == (4, 4) and defect_coverage(shorter)[:2] == (3, 4)
+    assert limits.coverage_note(study.reliability, defect_coverage(longer)) is None
 
 
 def test_contact_loss_may_be_a_limit_of_its_own_in_a_series_system(tmp_path):

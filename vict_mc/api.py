@@ -227,7 +227,7 @@ def describe_reliability(study: Study) -> list[str]:
     (:func:`vict_mc.design.limits.facts`)."""
     from .design import limits
 
-    return limits.facts(study.reliability, study.layout(0))
+    return limits.facts(study.reliability, study.layout(0), study.defect_coverage())
 
 
 def model_function(

@@ -70,6 +70,9 @@ LIMIT_TEXT = {
 LIMIT_METRICS = tuple(m for m in METRIC_COLUMNS if m not in ("impact_wheel", "impact_passages", "p1_landing"))
 ONE_WHEEL_METRICS = ("p1_kN", "p2_kN", "p1_time_ms", "p2_time_ms", *WHEEL_COLUMNS)
 """Metrics of one wheel (the reported one, or wheel j), not of the whole vehicle's pass."""
+EVERY_WHEEL_METRICS = ("p1_max_kN", "p2_max_kN")
+"""Metrics of every wheel that passes the defect within the run: a vehicle pass's only if the run
+lets every wheelset pass (:func:`vict_mc.model.assembly.defect_coverage`)."""
 MAX_INSTANCES = 10**7
 """The most instances an estimate may spend (the run layer numbers them below it)."""
 
@@ -166,6 +169,10 @@ class ReliabilitySpec:
         """The limits' metrics that belong to one wheel, not to the whole vehicle's pass."""
         return [lim.metric for lim in self.limits if lim.metric in ONE_WHEEL_METRICS]
 
+    def every_wheel_limits(self) -> list[str]:
+        """The limits' metrics taken over the wheels that pass the defect within the run."""
+        return [lim.metric for lim in self.limits if lim.metric in EVERY_WHEEL_METRICS]
+
 
 def _threshold_text(lim: Limit) -> str:
     t = lim.threshold
@@ -226,8 +233,9 @@ def check_risk(spec: ReliabilitySpec, layout: ULayout) -> None:
                              "passes_per_year")  # fmt: skip
 
 
-def facts(spec: ReliabilitySpec, layout: ULayout) -> list[str]:
-    """What ``vict-mc validate`` says of the section, one fact a line."""
+def facts(spec: ReliabilitySpec, layout: ULayout, coverage: tuple[int, int, float] | None = None) -> list[str]:
+    """What ``vict-mc validate`` says of the section, one fact a line; ``coverage`` is the first
+    grid point's :func:`vict_mc.model.assembly.defect_coverage` at the inputs' medians."""
     full = spec.layout(layout)
     out = [f"reliability: {spec.describe()}, failure when {spec.failure_text()}; u of {full.d} coordinates; "
            f"at most {spec.max_instances:,} instances an estimate"]  # fmt: skip
@@ -245,7 +253,20 @@ def facts(spec: ReliabilitySpec, layout: ULayout) -> list[str]:
                        "risk covers that wheel's impacts only")  # fmt: skip
     if spec.sites is not None:
         out.append(f"network: {spec.sites} similar sites on the line")
-    return out
+    note = coverage_note(spec, coverage)
+    return out + ([f"note: {note}"] if note else [])
+
+
+def coverage_note(spec: ReliabilitySpec, coverage: tuple[int, int, float] | None) -> str | None:
+    """What a limit on every wheel's maximum covers when the run lets only some wheelsets pass
+    the defect (None when it lets them all, or without such a limit)."""
+    every = spec.every_wheel_limits()
+    if not every or coverage is None or coverage[0] >= coverage[1]:
+        return None
+    passed, total, run = coverage
+    return (f"{', '.join(every)} is the largest over the wheelsets that pass the defect within the run: {passed} "
+            f"of {total} at the inputs' medians; solver.run_distance_m = {math.ceil(run * 10) / 10:g} lets all "
+            "of them pass (at higher speeds a little more)")  # fmt: skip
 
 
 def _risk_method(layout: ULayout) -> str:

@@ -27,7 +27,7 @@ import pandas as pd
 import tomli_w
 
 from ..model import fields as tf
-from ..model.assembly import geometry
+from ..model.assembly import defect_coverage, geometry
 from ..model.params import Case, ParameterError
 from ..numerics.sampling import STREAM_NOISE, Distribution, ULayout, design_normals, instance_rng, noise_normals
 from . import budget, limits
@@ -256,6 +256,12 @@ class Study:
         and one fixed realisation of its random profiles: for checks and quick looks."""
         case = build_case(self.resolved(self._medians | (point or {})), self.path)[0]
         return realise_profiles(case, instance_rng(self.seed, STREAM_NOISE, 0))[0]
+
+    def defect_coverage(self) -> tuple[int, int, float] | None:
+        """The first grid point's :func:`vict_mc.model.assembly.defect_coverage` at the random
+        inputs' medians: the wheelsets that pass the last defect within the run, of how many,
+        and the run that lets them all pass [m]."""
+        return defect_coverage(self.case({k: v[0] for k, v in self.sweep.items()}))
 
     def noise_row(self, i: int) -> int:
         """The instance whose per-sleeper fields, damaged/voided selection and random profiles

@@ -191,6 +191,23 @@ def geometry(case: Case) -> tuple[np.ndarray, float, float]:
     return x_w0, run, x1 + run + solver.margin_m
 
 
+def defect_coverage(case: Case) -> tuple[int, int, float] | None:
+    """How many wheelsets meet the last discrete track defect and run past it far enough to
+    record their P1 and P2 windows (``after_defect_m`` or ``metrics.record_post_ms`` of
+    travel, as :func:`geometry`), out of how many, and the ``run_distance_m`` that covers
+    them all [m]. None without a discrete defect, or with a wheel irregularity (a wheel
+    flat meets the rail on its own wheel's turns)."""
+    if any(item.discrete and not irr.is_track(item) for item in case.irregularities):
+        return None
+    last = irr.last_defect_travel(case.irregularities)
+    if last is None:
+        return None
+    _, run, _ = geometry(case)
+    after = max(case.solver.after_defect_m, case.vehicle.v * case.metrics.record_post_ms * 1e-3)
+    needed = last + np.asarray(case.wheel_offsets) + after  # wheelset j's travel to have passed
+    return int((needed <= run + 1e-9).sum()), len(needed), float(needed.max())
+
+
 def layout(case: Case) -> tuple[Supports, np.ndarray, float]:
     """Sleepers, wheel start positions and run distance of a case (see :func:`geometry`)."""
     x_w0, run, need = geometry(case)

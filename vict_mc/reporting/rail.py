@@ -101,7 +101,10 @@ def section(ctx: Context) -> Section | None:
     caption = ("Each sleeper's peak rail-seat force, sleeper displacement and ballast force along the rail: the "
                f"median over the {len(ok)} instances (solid) and the 99 % quantile (dashed), at the sleeper's "
                "median position. The dotted vertical line marks the defect. Read the dashed line as the level one "
-               "instance in a hundred exceeds at that sleeper.")  # fmt: skip
+               "instance in a hundred exceeds at that sleeper. The run stops a few metres past the defect, once the "
+               "lead wheelset's P2 window is recorded, and starts with the whole vehicle already on the rail: sleepers "
+               "near the rail's ends, and those at and past the defect, carry part of the vehicle or none, so "
+               "their peaks fall there for that reason, not because the track is stiffer.")  # fmt: skip
     return Section("Along the rail", text, [Figure(stem, caption)])
 
 

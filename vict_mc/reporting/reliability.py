@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..design import limits
 from ..numerics import methods
 from . import labels, style
 
@@ -173,6 +174,9 @@ def _site_year(estimates: list[dict], study, table: Callable) -> list[str]:
         out += ["", f"- The limit is on {', '.join(f'`{m}`' for m in wheel)}, one wheel's (the first to meet the "
                 "defect), while `passes_per_year` counts vehicle passes: these probabilities cover that wheel's "
                 "impacts only, not those of the vehicle's other wheels (see the reliability guide)."]  # fmt: skip
+    note = limits.coverage_note(study.reliability, study.defect_coverage())
+    if note:
+        out += ["", f"- The limit on {note}: these probabilities cover those wheelsets' impacts only."]
     broken = [e for e in estimates if not e["site_year"].get("monotone_check", {"holds": True})["holds"]]
     if broken:
         out += ["", f"- The monotonicity check failed at {len(broken)} grid point(s): there the site-year "

@@ -312,8 +312,7 @@ def _random_inputs(ctx: Context) -> Section:
     if not rows:
         return Section("Random inputs", "None: every instance of a grid point is the same.")
     df = pd.DataFrame(rows)
-    shown = df.assign(input=[labels.header(k) if labels.quantity(k, ctx.study).unit else f"`{k}`"
-                             for k in df["input"]])  # fmt: skip
+    shown = df.assign(input=[labels.header(k, ctx.study) for k in df["input"]])
     text = ("Every random input, with its scope (`site`: fixed over a site's life, met alike by every pass over it; "
             "`pass`: drawn anew at each vehicle pass), its distribution as the study gives it (in the study file's "
             "units), and the standard-normal coordinates of u it takes (per-sleeper fields and selections: one a "
