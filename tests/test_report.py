@@ -531,3 +531,11 @@ def test_the_report_of_a_killed_run_says_k_of_n_first_and_in_its_exit_message(tm
     assert "**The run.** 2 of 6 instances (unfinished)" in md
     html = (tmp_path / "report" / "report.html").read_text()
     assert html.index("Unfinished run: 2 of 6 instances") < html.index("<nav")
+
+
+def test_a_sweep_figure_draws_a_metric_equal_to_another_at_every_point_once():
+    from vict_mc.reporting.report import _distinct
+
+    tab = pd.DataFrame({"metric": ["p2_kN"] * 3 + ["p2_max_kN"] * 3 + ["p1_kN"] * 3,
+                        "mean": [1.0, 2.0, np.nan, 1.0, 2.0, np.nan, 1.0, 2.0, 3.0]})  # fmt: skip
+    assert _distinct(tab, ["p2_kN", "p2_max_kN", "p1_kN"]) == (["p2_kN", "p1_kN"], ["p2_max_kN"])

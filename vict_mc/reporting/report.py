@@ -429,11 +429,34 @@ def _sweeps(ctx: Context) -> Section:
     return Section("Against the swept inputs", text, figures)
 
 
-MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*")
+MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*", "<", ">", "h", "p", "d", "H")
+"""One marker a metric of a group (the forces group has 13), so that no two lines look alike
+where the palette repeats a colour."""
+
+
+def _distinct(tab: pd.DataFrame, members: list[str]) -> tuple[list[str], list[str]]:
+    """The members whose means differ from every earlier member's somewhere (drawn), and those
+    equal to an earlier one at every point (not drawn again: ``p2_max_kN`` where only the first
+    wheelset passes the defect is ``p2_kN``)."""
+    kept: list[str] = []
+    same: list[str] = []
+    means = {m: tab.loc[tab["metric"] == m, "mean"].to_numpy() for m in members}
+    for m in members:
+        twin = next(
+            (
+                k
+                for k in kept
+                if means[k].shape == means[m].shape and np.array_equal(means[k], means[m], equal_nan=True)
+            ),
+            None,
+        )
+        (same if twin else kept).append(m)
+    return kept, same
 
 
 def _group_figure(ctx: Context, tab: pd.DataFrame, name: str, members: list[str]) -> Figure:
     study = ctx.study
+    members, same = _distinct(tab, members)
     swept = list(study.sweep)
     x = swept[0]
     qx = labels.quantity(x, study)
@@ -464,8 +487,10 @@ def _group_figure(ctx: Context, tab: pd.DataFrame, name: str, members: list[str]
         style.save(fig, ctx.out / f"sweep_{name}", report=True)
     band = ", with the 5-95 % band of the replicates" if study.per_point > 1 else ""
     axis = "a log axis: accelerations span decades" if ax.get_yscale() == "log" else "an axis from zero"
+    twins = (f" Not drawn, equal at every point to a metric drawn: {', '.join(labels.metric_name(m) for m in same)}."
+             if same else "")  # fmt: skip
     return Figure(f"sweep_{name}", f"The {name} metrics [{unit}] against {qx.name}, one line a metric{band}, on "
-                  f"{axis}. The table above has the numbers.")  # fmt: skip
+                  f"{axis}. The table above has the numbers.{twins}")  # fmt: skip
 
 
 # ---------------------------------------------------------------- reliability
