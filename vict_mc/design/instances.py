@@ -186,13 +186,45 @@ def _build_irregularity(table: dict, index: int, file: Path, R: float, speed_kmh
         raise StudyError(file, key, str(exc)) from None
 
 
+@dataclass(frozen=True)
+class Presampled:
+    """A batch's uncorrelated per-sleeper field values at every slot (:func:`vict_mc.model.fields.presample`),
+    with the field descriptions they were sampled from."""
+
+    spec: tf.TrackFields
+    values: dict[str, np.ndarray]
+    """By block name, one row per instance of the batch."""
+
+    def row(self, spec: tf.TrackFields, k: int) -> dict[str, np.ndarray]:
+        """Instance k's values, of the fields whose description in ``spec`` (its own) is the batch's."""
+        mine, theirs = _field_specs(spec), _field_specs(self.spec)
+        return {key: v[k] for key, v in self.values.items() if mine.get(key) == theirs[key]}
+
+
+def _field_specs(spec: tf.TrackFields) -> dict[str, Any]:
+    return {f"track.{name}": fld for name, fld in spec.scatter.items()} | {"track.ballast_density_kg_m3": spec.density}
+
+
+def presample(tree: dict[str, Any], file: Path, blocks: dict[str, np.ndarray]) -> Presampled:
+    """The per-sleeper field values of a batch whose instances share the fields of the resolved
+    ``tree``, from the batch's blocks by name (one row per instance)."""
+    _, fields_spec = build_case(tree, file)
+    return Presampled(fields_spec, tf.presample(fields_spec, blocks) if fields_spec.active else {})
+
+
 def realise(
-    index: int, tree: dict[str, Any], file: Path, blocks: dict[str, np.ndarray], inputs: dict[str, Any]
+    index: int,
+    tree: dict[str, Any],
+    file: Path,
+    blocks: dict[str, np.ndarray],
+    inputs: dict[str, Any],
+    batch: tuple[Presampled, int] | None = None,
 ) -> Instance:
     """Instance ``index`` of the resolved tree: its random profiles and per-sleeper fields
     realised from its normals by block name (``blocks``), and its inputs (the swept and
     sampled ones given) with the profiles' D1 standard deviations and the per-sleeper
-    summaries added."""
+    summaries added. ``batch``: the batch's presampled per-sleeper values and this
+    instance's row in them (:meth:`Presampled.row`)."""
     case, fields_spec = build_case(tree, file)
     case, sds = realise_profiles(case, blocks)
     inputs = inputs | sds
@@ -200,7 +232,8 @@ def realise(
     if fields_spec.active:
         zone = (x_w0[-1], x_w0[0] + run)
         try:
-            sup, counts = tf.realise_supports(case.track, fields_spec, blocks, need, x_w0[0], zone)
+            sampled = batch[0].row(fields_spec, batch[1]) if batch else None
+            sup, counts = tf.realise_supports(case.track, fields_spec, blocks, need, x_w0[0], zone, sampled)
         except ParameterError as exc:
             raise StudyError(file, exc.key, exc.message) from None
         case = dataclasses.replace(case, supports=sup)

@@ -31,7 +31,7 @@ from ..model.assembly import geometry
 from ..model.params import Case, ParameterError
 from ..numerics.sampling import STREAM_NOISE, Distribution, ULayout, design_normals, instance_rng, noise_normals
 from . import budget, limits
-from .instances import Instance, build_case, realise, realise_profiles
+from .instances import Instance, build_case, presample, realise, realise_profiles
 from .schema import (
     StudyError,
     apply_overrides,
@@ -291,6 +291,29 @@ class Study:
         layout = self.layout(point)
         inputs = dict(self._points[point]) | self.inputs_at(u)
         return self._instance(i, inputs, layout, np.asarray(u, float)[self._d :])
+
+    def instances_from_u(self, first: int, u: np.ndarray, point: int = 0) -> list[Instance | StudyError]:
+        """The instances of grid point ``point`` at the rows of ``u`` (shape (n, d) in its
+        :meth:`layout`), numbered from ``first``: each the :meth:`instance_from_u` of its row,
+        bit for bit, or the StudyError that refused it. What is element by element over the
+        batch (the scalar inputs' and uncorrelated per-sleeper fields' inverse CDFs) is done
+        once for the batch; the rest instance by instance."""
+        layout = self.layout(point)
+        u = np.asarray(u, float).reshape(-1, layout.d)
+        base = dict(self._points[point])
+        columns = {key: dist.at_normal(u[:, j]) for j, (key, dist) in enumerate(self.random.items())}
+        noise = ULayout(layout.blocks[self._d :])
+        batch = noise.split_rows(u[:, self._d :])
+        pre = presample(self.resolved(base | self._medians), self.path, batch)
+        out: list[Instance | StudyError] = []
+        for k in range(len(u)):
+            inputs = base | {key: plain(col[k]) for key, col in columns.items()}
+            blocks = {name: z[k] for name, z in batch.items()}
+            try:
+                out.append(realise(first + k, self.resolved(inputs), self.path, blocks, inputs, (pre, k)))
+            except StudyError as exc:
+                out.append(exc)
+        return out
 
     def instance_with(self, i: int, inputs: dict[str, Any], point: int = 0, realisation: int | None = None) -> Instance:
         """Instance ``i`` of grid point ``point`` with its scalar random inputs set to ``inputs``

@@ -44,7 +44,12 @@ class SleeperField:
 
     def sample(self, z: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Values at positions x [m] from standard normals z (one per position, at least)."""
-        u = stats.norm.cdf(correlated_normals(z, x, self.correlation_m))
+        return self.values(correlated_normals(z, x, self.correlation_m))
+
+    def values(self, z: np.ndarray) -> np.ndarray:
+        """The marginal's values at (already correlated) standard normals z, of any shape:
+        element by element, so a batch's rows are each row's :meth:`sample` bit for bit."""
+        u = stats.norm.cdf(z)
         return self.dist.ppf(np.clip(u, 1e-12, 1 - 1e-12)).astype(float)
 
 
@@ -343,23 +348,26 @@ def realise_supports(
     length_min: float,
     x_ref: float,
     zone: tuple,
+    sampled: dict[str, np.ndarray] | None = None,
 ) -> tuple[Supports, dict[str, int]]:
     """The supports of one instance, and how many sleepers got each defect. ``draws`` are the
     standard-normal blocks of :func:`track_blocks` by name (or a Generator to draw them from);
     ``x_ref`` is wheelset 1's start on the rail, ``zone`` the rail interval the wheels run
-    over (for independent placements)."""
+    over (for independent placements). ``sampled`` may hold, by block name, the values of
+    uncorrelated fields at every slot already (:func:`presample`, for a whole batch at once)."""
     if isinstance(draws, np.random.Generator):
         draws = {name: draws.standard_normal(size) for name, size in track_blocks(track, spec, length_min)}
+    sampled = sampled or {}
     x, length = _positions(track, spec, draws, length_min)
     sup = Supports.from_positions(track, x, length)
     arrays = {}
     counts = {"track.n_damaged": 0, "track.n_voided": 0}
     n = len(x)
     for name, fld in spec.scatter.items():
-        arrays[name] = fld.sample(_block(draws, f"track.{name}", n), x)
+        arrays[name] = _field(fld, draws, sampled, f"track.{name}", x)
     if spec.density is not None:
         key = "track.ballast_density_kg_m3"
-        dens = (spec.density.sample(_block(draws, key, n), x) if isinstance(spec.density, SleeperField)
+        dens = (_field(spec.density, draws, sampled, key, x) if isinstance(spec.density, SleeperField)
                 else np.full(n, spec.density))  # fmt: skip
         local = np.gradient(x) if len(x) > 1 else np.full(1, track.spacing_m)
         arrays["Mb"], arrays["Kb"] = spec.ballast.mass_stiffness(dens, local)
@@ -377,6 +385,25 @@ def realise_supports(
         arrays["gap"] = np.where(hit, spec.voided.gap_m, 0.0)
         counts["track.n_voided"] = int(hit.sum())
     return sup.replace(**arrays), counts
+
+
+def _field(fld: SleeperField, draws: dict[str, np.ndarray], sampled: dict[str, np.ndarray], key: str,
+           x: np.ndarray) -> np.ndarray:  # fmt: skip
+    """A field's values at the sleepers x: presampled for the batch, or sampled here."""
+    z = _block(draws, key, len(x))
+    return sampled[key][: len(x)] if key in sampled else fld.sample(z, x)
+
+
+def presample(spec: TrackFields, draws: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The values of the uncorrelated scattered fields and per-sleeper density at every slot,
+    for a batch: ``draws`` are the blocks by name with one row per instance; row k of each
+    value array is what :func:`realise_supports` samples for instance k (the marginal's map
+    is element by element). Correlated fields, whose normals depend on the sleepers'
+    positions, are left to each instance."""
+    fields_ = {f"track.{name}": fld for name, fld in spec.scatter.items()}
+    if isinstance(spec.density, SleeperField):
+        fields_["track.ballast_density_kg_m3"] = spec.density
+    return {key: fld.values(draws[key]) for key, fld in fields_.items() if not fld.correlation_m and key in draws}
 
 
 def _selection_normals(draws: dict[str, np.ndarray], key: str, n: int) -> np.ndarray:

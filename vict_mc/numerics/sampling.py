@@ -246,6 +246,12 @@ class ULayout:
             raise ValueError(f"u: expected shape ({self.d},), got {u.shape}")
         return {name: u[s] for name, s in self.slices().items()}
 
+    def split_rows(self, u: np.ndarray) -> dict[str, np.ndarray]:
+        """The blocks by name of each row of ``u`` (shape (n, d)): (n, size) views."""
+        if u.ndim != 2 or u.shape[1] != self.d:
+            raise ValueError(f"u: expected shape (n, {self.d}), got {u.shape}")
+        return {name: u[:, s] for name, s in self.slices().items()}
+
 
 def design_normals(kind: str, n: int, d: int, seed: int) -> np.ndarray:
     """The design's coordinates in u-space, (n, d): ``monte-carlo`` rows are each instance's

@@ -65,6 +65,23 @@ def build_at(study: Study, i: int, u: np.ndarray, point: int = 0) -> Built:
     return _assembled(lambda: study.instance_from_u(i, u, point), lambda: Instance(i, None, study.inputs_at(u)))
 
 
+def build_batch_at(study: Study, first: int, u: np.ndarray, point: int = 0) -> list[Built]:
+    """The instances of grid point ``point`` at the rows of ``u``, numbered from ``first``, each
+    what :func:`build_at` of its row gives (realised as a batch: :meth:`Study.instances_from_u`)."""
+    if len(u) == 0:
+        return []
+    with single_threaded_blas():
+        made = study.instances_from_u(first, u, point)
+    return [_assembled(lambda m=m: _raise_or(m), lambda k=k: Instance(first + k, None, study.inputs_at(u[k])))
+            for k, m in enumerate(made)]  # fmt: skip
+
+
+def _raise_or(made: Instance | StudyError) -> Instance:
+    if isinstance(made, StudyError):
+        raise made
+    return made
+
+
 def build_with(study: Study, i: int, inputs: dict, point: int = 0, realisation: int | None = None) -> Built:
     """The instance of :meth:`Study.instance_with` (numbered i): grid point ``point`` with the
     scalar random inputs ``inputs`` and the other random blocks of instance ``realisation``,

@@ -422,7 +422,7 @@ def _taichi_thread() -> ThreadPoolExecutor:
 def _compute_points(source: StudySource, point: int, first: int, u: np.ndarray, threads: int) -> chunks.ChunkTables:
     study = source.load()
     threads = runtime.init(threads)
-    built = [chunks.build_at(study, first + k, u[k], point) for k in range(len(u))]
+    built = chunks.build_batch_at(study, first, u, point)
     return chunks.compute_chunk(study, range(first, first + len(u)), threads, built)
 
 

@@ -9,7 +9,7 @@ with one more coordinate per random threshold (:meth:`ReliabilitySpec.layout`). 
 runs up to three *estimates*, each with its own batches: ``pass`` (the per-pass probability),
 ``year`` (the site-year probability, where it needs a run of its own: the conditional
 quantile of the one pass input) and ``check`` (that run's monotonicity check). Every batch an
-estimator asks for is built (:func:`vict_mc.running.chunks.build_at`), run and written like a
+estimator asks for is built (:func:`vict_mc.running.chunks.build_batch_at`), run and written like a
 chunk of a study, with its points and the tags the estimator's batch loop gives it:
 
 * ``instances.parquet/part-PNNN-EST-KEY.parquet``: a row per instance, with

@@ -37,7 +37,7 @@ from . import distributed, processes, results, rundir
 from .chunks import (
     Built,
     build,
-    build_at,
+    build_batch_at,
     build_chunk,
     check,
     chunk_ranges,
@@ -200,7 +200,7 @@ def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
 
 class BuildPool:
     """Build processes that share out the building of one batch of instances at points u
-    (:func:`build_at`) with the calling process, for batches that must be built before their
+    (:func:`build_batch_at`) with the calling process, for batches that must be built before their
     launch (a reliability level's chain steps). A context manager; ``workers`` = 0 builds
     everything here."""
 
@@ -223,13 +223,12 @@ class BuildPool:
         shares = np.array_split(np.arange(len(u)), 1 + (self.workers if self.pool is not None else 0))
         futures = [self.pool.submit(_build_at_remote, self.source, int(rows[0]), u[rows], point)
                    for rows in shares[1:] if len(rows)]  # fmt: skip
-        here = [build_at(self.study, int(k), u[k], point) for k in shares[0]]
+        here = build_batch_at(self.study, 0, u[shares[0]], point)
         return here + [b for f in futures for b in f.result()]
 
 
 def _build_at_remote(source: StudySource, first: int, u: np.ndarray, point: int) -> list[Built]:
-    study = source.load()
-    return [build_at(study, first + k, u[k], point) for k in range(len(u))]
+    return build_batch_at(source.load(), first, u, point)
 
 
 @dataclass
