@@ -55,7 +55,9 @@ def main() -> None:
 
         def prefetched(study, todo, workers=1):
             for c, idx in todo.items():
-                yield c, idx, chunks.build_chunk(study, idx)
+                t0 = time.perf_counter()
+                built = chunks.build_chunk(study, idx)
+                yield c, idx, built, time.perf_counter() - t0
 
     def waited(*args):  # time the main process waits for the build process's chunks
         it = prefetched(*args)

@@ -97,3 +97,12 @@ def _terminal_child() -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+
+def assert_timing(timing):
+    """A run's ``timing``: every part present and >= 0, the kernel's time > 0, and the parts'
+    seconds within the wall time on the cores the run used (+ 1 s)."""
+    parts = ("kernel_s", "build_s", "metrics_s", "write_s")
+    assert set(timing) == {"wall_s", "threads", *parts} and all(timing[k] >= 0 for k in timing)
+    assert timing["kernel_s"] > 0 and timing["build_s"] > 0 and timing["threads"] >= 1
+    assert sum(timing[k] for k in parts) <= timing["wall_s"] * timing["threads"] + 1

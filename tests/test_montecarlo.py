@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import assert_timing
 
 from vict_mc.cli import main
 from vict_mc.design.study import StudyError, load_study
@@ -230,6 +231,7 @@ def test_outputs_record_provenance_and_supports(tmp_path):
         assert int((g["Kp"] < 0.5 * 1.2e8).sum()) == inst.loc[i, "track.n_damaged"]
     design = pd.read_parquet(out / "design.parquet")
     np.testing.assert_array_equal(design["vehicle.speed_kmh"], inst["vehicle.speed_kmh"])
+    assert_timing(json.loads((out / "run.json").read_text())["timing"])
 
 
 VOIDS = """

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import assert_timing
 from scipy import stats
 
 from vict_mc import faults
@@ -188,6 +189,16 @@ def test_a_subset_run_writes_its_estimate_with_levels_site_year_and_drivers(fini
     assert e["failed_instances"]["n"] == 40 and e["converged"] in (True, False)
     curve = e["exceedance"]
     assert curve["metric"] == "p2_kN" and min(curve["value"]) < 200.0 < max(curve["value"])
+
+
+def test_a_reliability_run_records_where_its_wall_time_went_beside_its_estimates(finished):
+    """Per grid point, in ``reliability.timing.json`` (``reliability.json`` stays the same
+    file byte for byte whether the run was resumed or not)."""
+    _, out, _ = finished
+    timings = json.loads((out / reliability_run.TIMING).read_text())
+    assert [t["point"] for t in timings] == [{}]
+    assert_timing(timings[0]["timing"])
+    assert "timing" not in (out / reliability_run.RESULT).read_text()
 
 
 def test_every_stored_instance_reruns_alone_from_its_u_bit_for_bit(finished):

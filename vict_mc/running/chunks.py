@@ -9,7 +9,8 @@ the run folder, and the part files' metadata. No orchestration lives here.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -126,6 +127,8 @@ class ChunkTables:
     instances: pd.DataFrame
     supports: pd.DataFrame | None
     histories: pd.DataFrame | None
+    seconds: dict[str, float] = field(default_factory=dict)
+    """What computing them took, by part of :data:`vict_mc.running.timing.PARTS` [s]."""
 
 
 def build_chunk(study: Study, idx: range) -> list[Built]:
@@ -135,16 +138,24 @@ def build_chunk(study: Study, idx: range) -> list[Built]:
 
 def compute_chunk(study: Study, idx: range, threads: int, built: list[Built] | None = None) -> ChunkTables:
     """Build (unless given ``built``) and run the instances ``idx`` in one batch (Taichi
-    initialised on this thread)."""
-    built = build_chunk(study, idx) if built is None else built
+    initialised on this thread). Its ``seconds`` say what building (if done here), the kernel
+    and the metrics took."""
+    t0 = time.perf_counter()
+    seconds = {}
+    if built is None:
+        built = build_chunk(study, idx)
+        seconds["build_s"] = time.perf_counter() - t0
     ok = [b for b in built if b.model is not None]
+    t1 = time.perf_counter()
     raws = dict(zip((b.instance.index for b in ok), run_models([b.model for b in ok], threads), strict=True))
+    t2 = time.perf_counter()
     rows = [tables.instance_row(b.instance.index, b.instance.inputs, b.status, b.model, raws.get(b.instance.index))
             for b in built]  # fmt: skip
     supports = [tables.support_columns(b.instance.index, b.model.supports, raws[b.instance.index]) for b in ok]
     hist = [tables.history_frame(i, r) for i, r in raws.items() if r.model.case.histories.enabled]
-    return ChunkTables(pd.DataFrame(rows), tables.concat_columns(supports) if supports else None,
-                       pd.concat(hist) if hist else None)  # fmt: skip
+    frames = (pd.DataFrame(rows), tables.concat_columns(supports) if supports else None,
+              pd.concat(hist) if hist else None)  # fmt: skip
+    return ChunkTables(*frames, seconds | {"kernel_s": t2 - t1, "metrics_s": time.perf_counter() - t2})
 
 
 def write_chunk(tables: ChunkTables, out: Path, c: int, meta: dict) -> None:

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import dataclasses
 import itertools
 import logging
 import os
@@ -60,6 +61,7 @@ from ..design.study import Study, StudySource
 from ..engine import runtime
 from ..errors import RunError
 from . import chunks, processes, provenance
+from .timing import Timing
 
 if TYPE_CHECKING:
     from distributed import Client, WorkerPlugin
@@ -343,10 +345,12 @@ def _dashboard(client: Client) -> str | None:
 
 
 def run_chunks(cluster: Cluster, study: Study, out: Path, todo: dict[int, range], *, threads: int | None,
-               bar, n_chunks: int) -> None:  # fmt: skip
+               bar, n_chunks: int, timing: Timing | None = None) -> None:  # fmt: skip
     """Run the chunks ``todo`` ({chunk index: instances}) of the run's ``n_chunks`` on ``cluster`` and
-    write each one's part files into ``out`` as it completes (``bar`` counts instances). A
-    chunk that fails, or the scheduler lost, is a one-line :class:`RunError`; the written chunks stay."""
+    write each one's part files into ``out`` as it completes (``bar`` counts instances; ``timing``
+    adds the workers' seconds and the writing's). A chunk that fails, or the scheduler lost, is
+    a one-line :class:`RunError`; the written chunks stay."""
+    timing = timing or Timing()
     if not todo:
         return
     from dask.base import tokenize
@@ -368,7 +372,10 @@ def run_chunks(cluster: Cluster, study: Study, out: Path, todo: dict[int, range]
                 kept = f"{n_chunks - len(pending)} of {n_chunks} chunks are finished and kept"
                 raise cluster.failure(exc, f"chunk {c} failed", kept) from exc
             _check(meta, study, c)
-            chunks.write_chunk(tables, out, c, meta)
+            for part, seconds in tables.seconds.items():
+                timing.add(part, seconds)
+            with timing.timed("write_s"):
+                chunks.write_chunk(tables, out, c, meta)
             pending.discard(future)
             future.release()
             bar.update(len(todo[c]))
@@ -422,8 +429,11 @@ def _taichi_thread() -> ThreadPoolExecutor:
 def _compute_points(source: StudySource, point: int, first: int, u: np.ndarray, threads: int) -> chunks.ChunkTables:
     study = source.load()
     threads = runtime.init(threads)
+    t0 = time.perf_counter()
     built = chunks.build_batch_at(study, first, u, point)
-    return chunks.compute_chunk(study, range(first, first + len(u)), threads, built)
+    build_s = time.perf_counter() - t0
+    tables = chunks.compute_chunk(study, range(first, first + len(u)), threads, built)
+    return dataclasses.replace(tables, seconds=tables.seconds | {"build_s": build_s})
 
 
 class PointBatches:
@@ -444,8 +454,9 @@ class PointBatches:
         except Exception as exc:
             raise self.cluster.failure(exc, "a reliability batch failed", "finished batches are kept") from exc
         sup = [p.supports for p in parts if p.supports is not None]
+        seconds = {k: sum(p.seconds.get(k, 0.0) for p in parts) for k in {k for p in parts for k in p.seconds}}
         return chunks.ChunkTables(pd.concat([p.instances for p in parts], ignore_index=True),
-                                  pd.concat(sup, ignore_index=True) if sup else None, None)  # fmt: skip
+                                  pd.concat(sup, ignore_index=True) if sup else None, None, seconds)  # fmt: skip
 
 
 def _compute(source: StudySource, c: int, idx: range, threads: int) -> tuple[chunks.ChunkTables, dict]:

@@ -52,6 +52,7 @@ from ..errors import RunError
 from ..faults import kill_point
 from ..numerics import reliability, risk
 from . import chunks, results, rundir, runner
+from .timing import Timing
 
 if TYPE_CHECKING:
     from . import distributed
@@ -60,6 +61,7 @@ POINT_STRIDE, ESTIMATE_STRIDE, LEVEL_STRIDE, STEP_STRIDE = 10**10, 10**9, 10**7,
 ESTIMATES = ("pass", "year", "check")
 """The estimates of a grid point, in the order of their instance numbers (see the module docstring)."""
 RESULT = rundir.RELIABILITY_RESULT
+TIMING = rundir.RELIABILITY_TIMING
 WARNED_SHARE = 0.1
 """A warning kind carried by more than this share of the failure samples is pointed out."""
 FAILED_SHARE = 0.1
@@ -89,7 +91,7 @@ def run(study: Study, out: Path, *, threads: int | None = None, quiet: bool = Fa
         chunks.prepare(out, study, spec.estimator.batch(spec.options), restart)
         threads = runtime.init(threads) if isinstance(evaluate, runner.BuildPool) else threads or 1
         meta = chunks.metadata(study, threads)
-        estimates = []
+        estimates, timings = [], []
         for p, point in enumerate(study.points()):
             g = _LimitState(study, spec, p, out, threads, meta, evaluate)
             try:
@@ -97,10 +99,13 @@ def run(study: Study, out: Path, *, threads: int | None = None, quiet: bool = Fa
             except ValueError as exc:  # an estimate that cannot go on (its finished batches are kept)
                 raise RunError(f"{study.name}{f' at {point}' if point else ''}: {exc}{g.failed_status()}") from None
             estimates.append(est)
+            timings.append({"point": point, "timing": g.timing.record()})
             if not quiet:
                 print(_line(study, est), file=sys.stderr)
+                print(g.timing.line(), file=sys.stderr)
         kill_point("end")
         rundir.write_text(out / RESULT, json.dumps(reliability.json_ready(estimates), indent=1))
+        rundir.write_text(out / TIMING, json.dumps(reliability.json_ready(timings), indent=1))
     return estimates
 
 
@@ -196,6 +201,8 @@ class _LimitState:
         self.pending: tuple[np.ndarray, chunks.ChunkTables] | None = None
         self.statuses: dict[tuple[str, str], np.ndarray] = {}
         """Each batch's instance statuses by (estimate, key), as evaluated or replayed."""
+        self.timing = Timing(threads=threads + (evaluate.workers if isinstance(evaluate, runner.BuildPool) else 0))
+        """The seconds of this point's batches evaluated and written by this session."""
 
     def store(self, estimate: str) -> _PartStore:
         """The store of one estimate's batches (:data:`ESTIMATES`)."""
@@ -204,10 +211,13 @@ class _LimitState:
     def __call__(self, u: np.ndarray) -> np.ndarray:
         points = np.ascontiguousarray(u[:, : self.d_model])
         if isinstance(self.evaluate, runner.BuildPool):
-            built = self.evaluate.build(points, self.point)
+            with self.timing.timed("build_s"):
+                built = self.evaluate.build(points, self.point)
             tables = chunks.compute_chunk(self.study, range(len(u)), self.threads, built)
         else:
             tables = self.evaluate(self.point, points)
+        for part, seconds in tables.seconds.items():
+            self.timing.add(part, seconds)
         self.pending = (np.array(u), tables)
         return self.margins(tables.instances, u)
 
@@ -276,6 +286,10 @@ class _PartStore(MutableMapping):
             self.meta_path.parent.mkdir(exist_ok=True)
             rundir.write_text(self.meta_path, json.dumps(reliability.json_ready(record)))
             return
+        with self.g.timing.timed("write_s"):
+            self._write(key, record)
+
+    def _write(self, key: str, record) -> None:
         u, tables = self.g.pending
         rows = tables.instances.copy()
         level, step = int(record["level"]), int(record["step"])

@@ -42,7 +42,10 @@ TABLES = ("instances.parquet", "supports.parquet", "histories.parquet")
 U_TABLE, RELIABILITY_STATE, RELIABILITY_RESULT = "u.parquet", "reliability", "reliability.json"
 """What a reliability run adds (:mod:`vict_mc.running.reliability_run`): its instances' u, the
 estimator's state per grid point and the estimates."""
-OUTPUTS = (*TABLES, U_TABLE, RELIABILITY_STATE, RELIABILITY_RESULT, "design.parquet", "study.toml",
+RELIABILITY_TIMING = "reliability.timing.json"
+"""Where a reliability run's seconds go, per grid point (:mod:`vict_mc.running.timing`): beside
+``reliability.json``, not in it, so that a resumed run's estimates are the same file byte for byte."""
+OUTPUTS = (*TABLES, U_TABLE, RELIABILITY_STATE, RELIABILITY_RESULT, RELIABILITY_TIMING, "design.parquet", "study.toml",
            "study.resolved.toml", MANIFEST)  # fmt: skip
 
 try:  # POSIX; elsewhere runs are not locked

@@ -13,6 +13,7 @@ more with full-rate histories; ``vict-mc validate`` prints it).
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import sys
 import threading
@@ -46,6 +47,7 @@ from .chunks import (
     prepare,
     write_chunk,
 )
+from .timing import Timing
 
 OUTPUTS = rundir.OUTPUTS
 
@@ -95,11 +97,14 @@ def run(study: Study, out: Path, *, chunk_size: int | None = None, threads: int 
         todo = {c: idx for c, idx in enumerate(ranges) if c not in done}
         bar = tqdm(total=study.n_instances, unit="inst", disable=quiet or not sys.stderr.isatty())
         bar.update(sum(len(ranges[c]) for c in done))
+        timing = Timing()
         try:
             if cluster is not None:
-                distributed.run_chunks(cluster, study, out, todo, threads=threads, bar=bar, n_chunks=len(ranges))
+                timing.threads = (threads or 1) * max(1, len(cluster.workers()))
+                distributed.run_chunks(cluster, study, out, todo, threads=threads, bar=bar, n_chunks=len(ranges),
+                                       timing=timing)  # fmt: skip
             else:
-                _run_here(study, out, todo, threads, workers, quiet, bar)
+                _run_here(study, out, todo, threads, workers, quiet, bar, timing)
         except OSError as exc:  # a full disk, a folder gone read-only: the finished chunks stay
             finished = len(rundir.finished(out, ranges))
             where = f" {exc.filename}" if exc.filename else ""
@@ -107,31 +112,53 @@ def run(study: Study, out: Path, *, chunk_size: int | None = None, threads: int 
                            "chunks are finished and kept; fix that and run again to resume") from None  # fmt: skip
         finally:
             bar.close()
+        _record_timing(out, timing, quiet)
         kill_point("end")
     return results.read_dataset(out / "instances.parquet")
 
 
+def _record_timing(out: Path, timing: Timing, quiet: bool) -> None:
+    """``run.json``'s ``timing`` (this session's: a resumed run's is that of the part it ran),
+    and the line that says the kernel's share of the wall time."""
+    info = rundir.manifest(out) or {}
+    rundir.write_text(out / rundir.MANIFEST, json.dumps(info | {"timing": timing.record()}, indent=1))
+    if not quiet:
+        print(timing.line(), file=sys.stderr)
+
+
 def _run_here(study: Study, out: Path, todo: dict[int, range], threads: int | None, workers: int, quiet: bool,
-              bar) -> None:  # fmt: skip
+              bar, timing: Timing | None = None) -> None:  # fmt: skip
     """The chunks ``todo`` in this process, built ahead in ``workers`` processes (0: each chunk
-    here, before its kernel)."""
-    waits, meta = BuildWaits(), None
-    for c, idx, built in waits.timed(_prefetched_builds(study, todo, workers)):
+    here, before its kernel); ``timing`` collects the seconds of each part."""
+    waits, meta, timing = BuildWaits(), None, timing or Timing()
+    for c, idx, built, build_s in waits.timed(_prefetched_builds(study, todo, workers)):
         if meta is None:  # Taichi starts after the build processes, which import for a second
             threads = runtime.init(threads)
             meta = metadata(study, threads)
+            timing.threads = threads + workers
+        timing.add("build_s", build_s)
         tables = compute_chunk(study, idx, threads, built)
+        for part, seconds in tables.seconds.items():
+            timing.add(part, seconds)
         kill_point(f"chunk:{c}")
-        write_chunk(tables, out, c, meta)
+        with timing.timed("write_s"):
+            write_chunk(tables, out, c, meta)
         bar.update(len(idx))
     hint = waits.hint(workers, runtime.default_threads())
     if hint and not quiet:
         print(hint, file=sys.stderr)
 
 
-def _build_remote(source: StudySource, idx: range) -> list[Built]:
-    """:func:`build_chunk` in a build process, from the study's source (see StudySource)."""
-    return build_chunk(source.load(), idx)
+def _build_remote(source: StudySource, idx: range) -> tuple[list[Built], float]:
+    """:func:`build_chunk` in a build process, from the study's source (see StudySource), and
+    its seconds."""
+    return _timed_build(source.load(), idx)
+
+
+def _timed_build(study: Study, idx: range) -> tuple[list[Built], float]:
+    t0 = time.perf_counter()
+    built = build_chunk(study, idx)
+    return built, time.perf_counter() - t0
 
 
 def _exit_with(parent: int) -> None:
@@ -168,7 +195,8 @@ def _started_pool(workers: int) -> ProcessPoolExecutor:
 
 
 def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
-    """(c, idx, built) for the chunks to do, in order; chunks c + 1 .. c + workers are built in
+    """(c, idx, built, build_s) for the chunks to do, in order (build_s: the build's seconds);
+    chunks c + 1 .. c + workers are built in
     ``workers`` other processes while the caller runs chunk c's kernel. Building takes about
     half of a Monte-Carlo run's CPU time; overlapped with the kernel, the run's wall time is
     about the sum of the two's CPU time over the cores. The first chunk is built here, while
@@ -180,7 +208,7 @@ def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
     items = list(todo.items())
     if len(items) < 2 or workers < 1:
         for c, idx in items:
-            yield c, idx, build_chunk(study, idx)
+            yield c, idx, *_timed_build(study, idx)
         return
     workers = min(workers, len(items) - 1)
     source = StudySource.of(study)
@@ -188,12 +216,12 @@ def _prefetched_builds(study: Study, todo: dict[int, range], workers: int = 1):
     try:
         pending = deque(pool.submit(_build_remote, source, idx) for _, idx in items[1 : 1 + workers])
         c, idx = items[0]
-        yield c, idx, build_chunk(study, idx)
+        yield c, idx, *_timed_build(study, idx)
         for k in range(1, len(items)):
-            built = pending.popleft().result()
+            built, build_s = pending.popleft().result()
             if k + workers < len(items):
                 pending.append(pool.submit(_build_remote, source, items[k + workers][1]))
-            yield items[k][0], items[k][1], built
+            yield items[k][0], items[k][1], built, build_s
     finally:  # interrupted or failed: drop the queued chunks instead of waiting for them
         pool.shutdown(wait=True, cancel_futures=True)
 
