@@ -359,7 +359,7 @@ def realise_supports(
         draws = {name: draws.standard_normal(size) for name, size in track_blocks(track, spec, length_min)}
     sampled = sampled or {}
     x, length = _positions(track, spec, draws, length_min)
-    sup = Supports.from_positions(track, x, length)
+    nominal = Supports.nominal(track, len(x))  # the Supports is made once, at the end (it checks every array)
     arrays = {}
     counts = {"track.n_damaged": 0, "track.n_voided": 0}
     n = len(x)
@@ -373,8 +373,8 @@ def realise_supports(
         arrays["Mb"], arrays["Kb"] = spec.ballast.mass_stiffness(dens, local)
     if spec.damaged is not None:
         hit = spec.damaged.choose(_selection_normals(draws, "track.damaged_fastenings", n), x, x_ref, zone)
-        kp = arrays.get("Kp", sup.Kp).copy()
-        cp = arrays.get("Cp", sup.Cp).copy()
+        kp = arrays.get("Kp", nominal["Kp"]).copy()
+        cp = arrays.get("Cp", nominal["Cp"]).copy()
         f_c = spec.damaged.stiffness_factor if spec.damaged.damping_factor is None else spec.damaged.damping_factor
         kp[hit] *= spec.damaged.stiffness_factor
         cp[hit] *= f_c
@@ -384,7 +384,7 @@ def realise_supports(
         hit = spec.voided.choose(_selection_normals(draws, "track.voided_sleepers", n), x, x_ref, zone)
         arrays["gap"] = np.where(hit, spec.voided.gap_m, 0.0)
         counts["track.n_voided"] = int(hit.sum())
-    return sup.replace(**arrays), counts
+    return Supports.of_arrays(track, x, length, arrays), counts
 
 
 def _field(fld: SleeperField, draws: dict[str, np.ndarray], sampled: dict[str, np.ndarray], key: str,

@@ -85,10 +85,22 @@ class Supports:
     @classmethod
     def from_positions(cls, track: Track, x: np.ndarray, length: float) -> Supports:
         """Nominal properties of ``track`` at given sleeper positions."""
-        ones = np.ones(len(x))
-        values = {name: getattr(track, name) * ones for name in SUPPORT_FIELDS if name != "gap"}
-        values["gap"] = np.zeros(len(x))
+        return cls.of_arrays(track, x, length, {})
+
+    @classmethod
+    def of_arrays(cls, track: Track, x: np.ndarray, length: float, arrays: dict[str, np.ndarray]) -> Supports:
+        """The supports at positions x with some properties per sleeper (``arrays``, by field
+        name, and ``damaged``), the others ``track``'s nominal ones (:meth:`nominal`)."""
+        values = cls.nominal(track, len(x)) | arrays
         return cls(x=np.asarray(x, float), Kw=track.Kw, Cw=track.Cw, length=length, **values)
+
+    @staticmethod
+    def nominal(track: Track, n: int) -> dict[str, np.ndarray]:
+        """``track``'s nominal per-sleeper properties at n sleepers (no gaps)."""
+        ones = np.ones(n)
+        values = {name: getattr(track, name) * ones for name in SUPPORT_FIELDS if name != "gap"}
+        values["gap"] = np.zeros(n)
+        return values
 
     def replace(self, **arrays) -> Supports:
         """A copy with some arrays replaced."""
