@@ -341,6 +341,52 @@ def _sum_cosines(s: np.ndarray, omega: np.ndarray, amp: np.ndarray, phi: np.ndar
     return out
 
 
+class _Terms:
+    """The cosines and sines of :func:`_sum_cosines`' block scheme for a set of waves on one
+    uniform grid, computed once for several sums over them (a profile's band SD and its whole
+    sum): each sum is then the one :func:`_sum_cosines` gives, bit for bit, as its factors are
+    the same numbers in the same chunks of waves."""
+
+    MAX_TERMS = 1 << 22
+    """Kept only up to this many (blocks + block length) x waves values; beyond, each sum is
+    :func:`_sum_cosines`' own."""
+
+    def __init__(self, s: np.ndarray, omega: np.ndarray, phi: np.ndarray):
+        self.s, self.omega, self.phi = s, omega, phi
+        n = s.size
+        h = (s[-1] - s[0]) / (n - 1) if n > 1 else 0.0
+        self.block = None
+        if n >= 64 and h > 0 and np.max(np.abs(s - (s[0] + h * np.arange(n)))) <= 1e-9 * h:
+            m = math.isqrt(n - 1) + 1
+            n_b = -(-n // m)
+            if (n_b + m) * omega.size <= self.MAX_TERMS:
+                ph = np.outer(s[0] + h * m * np.arange(n_b), omega) + phi
+                wt = np.outer(omega, h * np.arange(m))
+                self.block = (n, n_b, m, np.cos(ph), np.sin(ph), np.cos(wt), np.sin(wt))
+
+    def sum(self, amp: np.ndarray, keep: np.ndarray | None = None) -> np.ndarray:
+        """Σ amp_n cos(Ω_n s + φ_n) over the waves ``keep`` (a mask; all by default)."""
+        if self.block is None:
+            if keep is None:
+                return _sum_cosines(self.s, self.omega, amp, self.phi)
+            return _sum_cosines(self.s, self.omega[keep], amp[keep], self.phi[keep])
+        n, n_b, m, cos_ph, sin_ph, cos_wt, sin_wt = self.block
+        idx = np.arange(self.omega.size) if keep is None else np.flatnonzero(keep)
+        chunk_w = max(8, (1 << 18) // (n_b * m))
+        z = np.zeros((n_b, m))
+        for i in range(0, idx.size, chunk_w):
+            cols = slice(i, i + chunk_w) if keep is None else idx[i : i + chunk_w]
+            a = amp[cols]
+            z += (a * cos_ph[:, cols]) @ cos_wt[cols] - (a * sin_ph[:, cols]) @ sin_wt[cols]
+        return z.ravel()[:n]
+
+    def band_sd(self, amp: np.ndarray, band_m: tuple[float, float]) -> float:
+        """:func:`band_sd` of these waves with amplitudes ``amp``."""
+        lam = 2 * math.pi / self.omega
+        keep = (lam > band_m[0]) & (lam <= band_m[1])
+        return float(np.std(self.sum(amp, keep))) if keep.any() else 0.0
+
+
 def sample_profile(
     name: str,
     normals: np.ndarray | np.random.Generator,
@@ -543,13 +589,14 @@ class RandomProfile(Irregularity):
         h = self.step_m
         s = a + h * np.arange(math.ceil((b - a) / h - 1e-9) + 1)
         omega, amp, phi = profile_waves(self.spectrum, normals, self.wavelength_m, self.scale)
+        terms = _Terms(s, omega, phi)  # the waves' cosines, once for the band SDs and the sum
         lo, hi = self.wavelength_m
         d1, target = math.nan, self.target_sd_mm
         if target is not None:
-            amp = amp * (target * 1e-3 / band_sd(s, omega, amp, phi, self.sd_band_m))
+            amp = amp * (target * 1e-3 / terms.band_sd(amp, self.sd_band_m))
             if self.sd_band_m == D1_BAND_M:  # scaled to it: no second sum over the band's waves
                 d1 = target * 1e-3
         if math.isnan(d1) and lo <= D1_BAND_M[0] and D1_BAND_M[1] <= hi:
-            d1 = band_sd(s, omega, amp, phi, D1_BAND_M)
-        z = _sum_cosines(s, omega, amp, phi)
+            d1 = terms.band_sd(amp, D1_BAND_M)
+        z = terms.sum(amp)
         return Profile(tuple(s.tolist()), tuple(z.tolist()), source=f"random {self.spectrum}"), d1
