@@ -176,3 +176,13 @@ def test_a_row_whose_value_is_refused_gets_the_status_it_gets_alone(tmp_path):
     for a, b in zip(alone, batch, strict=True):
         _same(a, b)
     assert isinstance(study.instances_from_u(0, u)[1], StudyError)
+
+
+@pytest.mark.parametrize("design", ["monte-carlo", "saltelli"])
+def test_a_chunk_built_as_batches_is_its_instances_built_one_by_one_across_grid_points(tmp_path, design):
+    text = SCALARS_FIELDS_SELECTIONS.replace("instances = 4\n", f'instances = 2\ndesign = "{design}"\n')
+    study = _study(tmp_path, text)
+    per = study.per_point
+    idx = range(max(0, per - 3), min(study.n_instances, per + 3))  # the end of grid point 0, the start of 1
+    for a, b in zip([chunks.build(study, i) for i in idx], chunks.build_chunk(study, idx), strict=True):
+        _same(a, b)

@@ -202,7 +202,8 @@ class Presampled:
 
 
 def _field_specs(spec: tf.TrackFields) -> dict[str, Any]:
-    return {f"track.{name}": fld for name, fld in spec.scatter.items()} | {"track.ballast_density_kg_m3": spec.density}
+    return {f"track.{name}": fld for name, fld in spec.scatter.items()} | {
+        "track.ballast_density_kg_m3": spec.density, "track.spacing_m": spec.spacing}  # fmt: skip
 
 
 def presample(tree: dict[str, Any], file: Path, blocks: dict[str, np.ndarray]) -> Presampled:

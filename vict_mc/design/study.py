@@ -292,13 +292,17 @@ class Study:
         inputs = dict(self._points[point]) | self.inputs_at(u)
         return self._instance(i, inputs, layout, np.asarray(u, float)[self._d :])
 
-    def instances_from_u(self, first: int, u: np.ndarray, point: int = 0) -> list[Instance | StudyError]:
+    def instances_from_u(
+        self, first: int | Sequence[int], u: np.ndarray, point: int = 0
+    ) -> list[Instance | StudyError]:
         """The instances of grid point ``point`` at the rows of ``u`` (shape (n, d) in its
-        :meth:`layout`), numbered from ``first``: each the :meth:`instance_from_u` of its row,
-        bit for bit, or the StudyError that refused it. What is element by element over the
-        batch (the scalar inputs' and uncorrelated per-sleeper fields' inverse CDFs) is done
-        once for the batch; the rest instance by instance."""
+        :meth:`layout`), numbered from ``first`` (or by the sequence ``first``): each the
+        :meth:`instance_from_u` of its row, bit for bit, or the StudyError that refused it. What
+        is element by element over the batch (the scalar inputs' and the uncorrelated
+        per-sleeper fields' inverse CDFs) is done once for the batch; the rest instance by
+        instance."""
         layout = self.layout(point)
+        numbers = range(first, first + len(u)) if isinstance(first, int) else list(first)
         u = np.asarray(u, float).reshape(-1, layout.d)
         base = dict(self._points[point])
         columns = {key: dist.at_normal(u[:, j]) for j, (key, dist) in enumerate(self.random.items())}
@@ -310,7 +314,7 @@ class Study:
             inputs = base | {key: plain(col[k]) for key, col in columns.items()}
             blocks = {name: z[k] for name, z in batch.items()}
             try:
-                out.append(realise(first + k, self.resolved(inputs), self.path, blocks, inputs, (pre, k)))
+                out.append(realise(numbers[k], self.resolved(inputs), self.path, blocks, inputs, (pre, k)))
             except StudyError as exc:
                 out.append(exc)
         return out

@@ -324,14 +324,17 @@ def _block(draws: dict[str, np.ndarray], name: str, n: int) -> np.ndarray:
     return z
 
 
-def _positions(track: Track, spec: TrackFields, draws: dict[str, np.ndarray], length_min: float):
+def _positions(track: Track, spec: TrackFields, draws: dict[str, np.ndarray], length_min: float,
+               sampled: dict[str, np.ndarray]):  # fmt: skip
     """Sleeper positions and rail length; the first sleeper half a bay from the rail's start."""
     s0 = track.spacing_m
     if spec.spacing is None:
         n = math.ceil(length_min / s0)
         return (np.arange(n) + 0.5) * s0, n * s0
     z = draws["track.spacing_m"]
-    gaps = spec.spacing.sample(z, np.arange(len(z)) * s0)  # every slot a bay; trimmed below
+    gaps = sampled.get("track.spacing_m")
+    if gaps is None:
+        gaps = spec.spacing.sample(z, np.arange(len(z)) * s0)  # every slot a bay; trimmed below
     if np.any(gaps < spec.min_spacing_m):  # the study check makes this (1e-9 per bay) unreachable
         raise ParameterError("track.spacing_m", f"a sampled spacing fell below min_spacing_m = {spec.min_spacing_m}")
     x = gaps[0] / 2 + np.concatenate([[0.0], np.cumsum(gaps[1:])])
@@ -358,7 +361,7 @@ def realise_supports(
     if isinstance(draws, np.random.Generator):
         draws = {name: draws.standard_normal(size) for name, size in track_blocks(track, spec, length_min)}
     sampled = sampled or {}
-    x, length = _positions(track, spec, draws, length_min)
+    x, length = _positions(track, spec, draws, length_min, sampled)
     nominal = Supports.nominal(track, len(x))  # the Supports is made once, at the end (it checks every array)
     arrays = {}
     counts = {"track.n_damaged": 0, "track.n_voided": 0}
@@ -395,12 +398,14 @@ def _field(fld: SleeperField, draws: dict[str, np.ndarray], sampled: dict[str, n
 
 
 def presample(spec: TrackFields, draws: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The values of the uncorrelated scattered fields and per-sleeper density at every slot,
+    """The values of the uncorrelated spacing, scattered fields and per-sleeper density at every slot,
     for a batch: ``draws`` are the blocks by name with one row per instance; row k of each
     value array is what :func:`realise_supports` samples for instance k (the marginal's map
     is element by element). Correlated fields, whose normals depend on the sleepers'
     positions, are left to each instance."""
     fields_ = {f"track.{name}": fld for name, fld in spec.scatter.items()}
+    if spec.spacing is not None:
+        fields_["track.spacing_m"] = spec.spacing
     if isinstance(spec.density, SleeperField):
         fields_["track.ballast_density_kg_m3"] = spec.density
     return {key: fld.values(draws[key]) for key, fld in fields_.items() if not fld.correlation_m and key in draws}

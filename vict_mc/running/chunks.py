@@ -8,6 +8,7 @@ the run folder, and the part files' metadata. No orchestration lives here.
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from dataclasses import dataclass, field
@@ -69,12 +70,18 @@ def build_at(study: Study, i: int, u: np.ndarray, point: int = 0) -> Built:
 def build_batch_at(study: Study, first: int, u: np.ndarray, point: int = 0) -> list[Built]:
     """The instances of grid point ``point`` at the rows of ``u``, numbered from ``first``, each
     what :func:`build_at` of its row gives (realised as a batch: :meth:`Study.instances_from_u`)."""
+    return _built_rows(study, list(range(first, first + len(u))), u, point,
+                       lambda k: Instance(first + k, None, study.inputs_at(u[k])))  # fmt: skip
+
+
+def _built_rows(study: Study, numbers: list[int], u: np.ndarray, point: int, inputs_only) -> list[Built]:
+    """The instances of ``point`` at the rows of u, numbered ``numbers``, assembled;
+    ``inputs_only(k)``: row k's record where its values were refused."""
     if len(u) == 0:
         return []
     with single_threaded_blas():
-        made = study.instances_from_u(first, u, point)
-    return [_assembled(lambda m=m: _raise_or(m), lambda k=k: Instance(first + k, None, study.inputs_at(u[k])))
-            for k, m in enumerate(made)]  # fmt: skip
+        made = study.instances_from_u(numbers, u, point)
+    return [_assembled(lambda m=m: _raise_or(m), lambda k=k: inputs_only(k)) for k, m in enumerate(made)]
 
 
 def _raise_or(made: Instance | StudyError) -> Instance:
@@ -132,8 +139,15 @@ class ChunkTables:
 
 
 def build_chunk(study: Study, idx: range) -> list[Built]:
-    """The instances ``idx`` built (runs in the runner's build process, or here)."""
-    return [build(study, i) for i in idx]
+    """The instances ``idx`` built (runs in the runner's build process, or here): each what
+    :func:`build` gives, realised a grid point's rows at a time from their vectors u
+    (:meth:`Study.u`, :meth:`Study.instances_from_u`)."""
+    out: list[Built] = []
+    for point, rows in itertools.groupby(idx, key=lambda i: i // study.per_point):
+        numbers = list(rows)
+        u = np.stack([study.u(i) for i in numbers])
+        out += _built_rows(study, numbers, u, point, lambda k, n=numbers: Instance(n[k], None, study.inputs(n[k])))
+    return out
 
 
 def compute_chunk(study: Study, idx: range, threads: int, built: list[Built] | None = None) -> ChunkTables:
