@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.lines import Line2D
 from scipy import signal
 
 from vict_mc.design.study import load_study
@@ -111,7 +112,9 @@ def definition(out_md: Path) -> None:
         a.set_ylabel(style.label("p2_kN"))
         a.legend()
         b.set_xlabel("time since the wheel reached the joint [ms]")
-        b.set_ylabel("wheel/rail force [kN] (dashed: 100 Hz)")
+        b.set_ylabel("wheel/rail force [kN]")
+        styles = [Line2D([], [], color="k", lw=0.8), Line2D([], [], color="k", lw=0.8, ls="--")]
+        b.legend(styles, ["as computed", "low-pass filtered, 100 Hz (P2)"])  # the colours: panel a's speeds
         style.save(fig, out / "p1p2_definition")
     table = df.pivot_table(index=["setting", "value"], columns="speed_kmh", values=["p1_kN", "p2_kN"]).round(1)
     text = f"""# P1 and P2: how the numbers move with their definition
@@ -284,19 +287,21 @@ def _bay_figure(bay: pd.DataFrame, stem: Path) -> None:
             a.plot(d["bay_position"], d["first_maximum"], "x", color=style.OKABE_ITO[k], ms=4)
             b.plot(d["bay_position"], d["p1_time_ms"], "o-", color=style.OKABE_ITO[k], label=f"{v:g} km/h")
         for ax in (a, b):
-            ax.set_xlabel("joint's place in its bay (0 and 1: over a sleeper)")
-        a.set_ylabel("P1 [kN] (x: first local maximum)")
+            ax.set_xlabel("joint's place in its bay [–] (0 and 1: over a sleeper)")
+        a.set_ylabel("P1 [kN]")
         b.set_ylabel("P1's time after the kink [ms]")
-        a.legend()
+        handles, names = a.get_legend_handles_labels()
+        first = Line2D([], [], ls="None", marker="x", color="k", ms=4)
+        a.legend([*handles, first], [*names, "first local maximum"])
         style.save(fig, stem)
 
 
 def _mc_figure(df: pd.DataFrame, stem: Path) -> None:
-    with style.figure(width=style.DOUBLE_COLUMN, aspect=0.3, ncols=2) as (fig, (a, b)):
+    with style.figure(width=style.DOUBLE_COLUMN, aspect=0.4, ncols=2) as (fig, (a, b)):
         for k, d in df.groupby("cluster"):
             label = f"{d.p1_time_ms.min():.2f}-{d.p1_time_ms.max():.2f} ms ({len(d)})"
             a.scatter(d["bay_position"], d["p1_time_ms"], color=style.OKABE_ITO[k % 8], s=5, label=label)
-        a.set_xlabel("joint's place in its bay (0 and 1: over a sleeper)")
+        a.set_xlabel("joint's place in its bay [–] (0 and 1: over a sleeper)")
         a.set_ylabel("P1's time after the kink [ms]")
         a.set_ylim(0, 1.9 * df["p1_time_ms"].max())
         a.legend(loc="upper right", fontsize=6)

@@ -193,7 +193,7 @@ def describe(study: Study, chunk_size: int | None = None) -> list[str]:
     n = study.n_instances
     lines = [
         f"instances {n} ({len(study.points())} grid points x {study.per_point}), design {study.design}",
-        f"random inputs: {', '.join(study.random) or 'none'}",
+        *_random_input_lines(study),
         f"chunks {-(-n // chunk)} of <= {chunk}, ~{est['memory_per_instance_MB'] * chunk:.0f} MB each",
         f"first instance: {first.ndof} DOF ({first.N} sleepers, {first.K} modes), dt {first.dt:.3e} s, "
         f"{first.n_steps} steps",
@@ -204,6 +204,19 @@ def describe(study: Study, chunk_size: int | None = None) -> list[str]:
     return [*lines, f"about {est['instance_steps']:,} instance-steps, estimated {est['estimated_s']:.0f} s on this "
             f"machine (kernel {est['kernel_s']:.0f} s; building {est['build_s']:.0f} s of core time in {workers} "
             f"process{'es' if workers > 1 else ''} beside it)"]  # fmt: skip
+
+
+def _random_input_lines(study: Study) -> list[str]:
+    """Every random input with its coordinates of u, its scope and its distribution."""
+    from .design.random_inputs import random_inputs
+
+    rows = random_inputs(study)
+    if not rows:
+        return ["random inputs: none"]
+    width = max(len(r["input"]) for r in rows)
+    return [f"random inputs ({len(rows)}; u of {study.layout(0).d} coordinates):"] + [
+        f"  {r['input']:<{width}}  {r['u']:<14} {r['scope']:<5} {r['distribution']}" for r in rows
+    ]
 
 
 def describe_reliability(study: Study) -> list[str]:
