@@ -18,7 +18,9 @@ def test_validate_prints_the_apis_description_of_a_reliability_study(tmp_path, c
     assert printed == [f"study 'rel' ({path}): valid", *(f"  {line}" for line in lines)]
     facts = api.describe_reliability(load_study(path))
     assert lines[-len(facts) :] == facts
-    assert facts[0].startswith("reliability: subset (N = 40 per level, p0 = 0.1, sampler acs), failure when p2_kN > 200; ")
+    assert facts[0].startswith(
+        "reliability: subset (N = 40 per level, p0 = 0.1, sampler acs), failure when p2_kN > 200; "
+    )
 
 
 def test_a_chunk_size_for_a_reliability_study_is_refused_by_the_api_for_the_cli_too(tmp_path, capsys):

@@ -4,6 +4,7 @@ a worker of changed code left out, a lost scheduler, an unreachable one, and wha
 cluster listens on."""
 
 import contextlib
+import json
 import os
 import re
 import shutil
@@ -22,7 +23,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from helpers import Terminal
+from helpers import Terminal, assert_timing
 from test_faults import tagged
 from test_montecarlo import study_file, table
 
@@ -84,6 +85,7 @@ def test_local_cluster_gives_the_in_process_tables(reference, tmp_path, capsys):
     assert {k: a[k] for k in same} == {k: b[k] for k in same}
     assert b["code_sha256"] == provenance.code_sha256()
     assert b["resolved_study_sha256"] == load_study(path).resolved_sha256
+    assert_timing(json.loads((out / "run.json").read_text())["timing"])  # the workers' seconds, added up
 
 
 def test_bad_local_address_is_refused(reference, tmp_path, capsys):

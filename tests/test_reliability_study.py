@@ -291,6 +291,7 @@ def test_a_reliability_run_on_dask_gives_the_same_estimate_bit_for_bit(finished,
     proc = cli("run", str(path), "--out", str(tmp_path / "dask"), "--dask", "local:2", "--quiet")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / "dask" / reliability_run.RESULT).read_text() == (clean / reliability_run.RESULT).read_text()
+    assert_timing(json.loads((tmp_path / "dask" / reliability_run.TIMING).read_text())[0]["timing"])
 
 
 @pytest.mark.slow

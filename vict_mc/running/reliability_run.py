@@ -201,7 +201,7 @@ class _LimitState:
         self.pending: tuple[np.ndarray, chunks.ChunkTables] | None = None
         self.statuses: dict[tuple[str, str], np.ndarray] = {}
         """Each batch's instance statuses by (estimate, key), as evaluated or replayed."""
-        self.timing = Timing(threads=threads + (evaluate.workers if isinstance(evaluate, runner.BuildPool) else 0))
+        self.timing = Timing(threads=_cores(evaluate, threads))
         """The seconds of this point's batches evaluated and written by this session."""
 
     def store(self, estimate: str) -> _PartStore:
@@ -238,6 +238,15 @@ class _LimitState:
     def failure_statuses(self, result: reliability.ReliabilityResult, estimate: str) -> list[str]:
         """The instance status of each failure sample of ``result`` (an estimate of ``estimate``)."""
         return failure_statuses(result, {key: v for (e, key), v in self.statuses.items() if e == estimate})
+
+
+def _cores(evaluate, threads: int) -> int:
+    """The cores a batch's evaluation may keep busy: the kernel's threads and the build
+    processes beside it, or every Dask worker's threads."""
+    if isinstance(evaluate, runner.BuildPool):
+        return threads + evaluate.workers
+    cluster = getattr(evaluate, "cluster", None)
+    return threads * max(1, len(cluster.workers())) if cluster is not None else threads
 
 
 def failure_statuses(result: reliability.ReliabilityResult, statuses: dict[str, np.ndarray]) -> list[str]:
