@@ -303,7 +303,8 @@ class Study:
         instance."""
         layout = self.layout(point)
         numbers = range(first, first + len(u)) if isinstance(first, int) else list(first)
-        u = np.asarray(u, float).reshape(-1, layout.d)
+        u = np.asarray(u, float)
+        u = u.reshape(len(u), layout.d)  # (n, 0) where nothing is random
         base = dict(self._points[point])
         columns = {key: dist.at_normal(u[:, j]) for j, (key, dist) in enumerate(self.random.items())}
         noise = ULayout(layout.blocks[self._d :])
