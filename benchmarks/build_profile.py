@@ -1,7 +1,8 @@
 """Where building an instance goes: cProfile of ``chunks.build_chunk`` on a study's instances.
 
 Run: ``python benchmarks/build_profile.py [--study studies/mc_random_track.toml] [--instances 64]
-[--metrics]`` (a few seconds). Prints the build time an instance without and with the profiler,
+[--metrics]`` (a few seconds; a reliability study's instances are built as one batch at seeded
+random points u). Prints the build time an instance without and with the profiler,
 then the profile's functions by cumulative time. With ``--metrics``, the same for what the run's
 process does with an instance after the kernel (its metrics row: P1, P2, ...) instead, and the
 time of the chunk's supports table. Quoted in reports/performance_log.md.
@@ -17,6 +18,7 @@ import timeit
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from vict_mc.design.study import parse_study
@@ -32,27 +34,38 @@ def main() -> None:
     args = ap.parse_args()
     text = args.study.read_text()
     study = parse_study(tomllib.loads(text), args.study, text)
-    n = min(args.instances, study.n_instances - 1)
     chunks.build_chunk(study, range(1))  # imports and caches, untimed
+    if study.reliability is not None:  # its instances are points u: a batch at seeded random ones
+        n = args.instances
+        u = np.random.default_rng(2027).standard_normal((n, study.layout(0).d))
+
+        def build():
+            return chunks.build_batch_at(study, 1, u)
+    else:
+        n = min(args.instances, study.n_instances - 1)
+
+        def build():
+            return chunks.build_chunk(study, range(1, n + 1))
+
     if args.metrics:
-        _profile_metrics(study, n, args.rows)
+        _profile_metrics(study, build(), args.rows)
         return
     t0 = time.perf_counter()
-    chunks.build_chunk(study, range(1, n + 1))
+    build()
     plain = (time.perf_counter() - t0) / n
     profile = cProfile.Profile()
     t0 = time.perf_counter()
-    profile.runcall(chunks.build_chunk, study, range(1, n + 1))
+    profile.runcall(build)
     profiled = (time.perf_counter() - t0) / n
     print(f"{args.study}: {n} instances, {1e3 * plain:.2f} ms an instance ({1e3 * profiled:.2f} under the profiler)")
     pstats.Stats(profile).sort_stats("cumulative").print_stats(args.rows)
 
 
-def _profile_metrics(study, n: int, rows: int) -> None:
+def _profile_metrics(study, built: list, rows: int) -> None:
     from vict_mc.engine import runtime
     from vict_mc.engine.batch import run_models
 
-    built = [b for b in chunks.build_chunk(study, range(1, n + 1)) if b.model is not None]
+    built = [b for b in built if b.model is not None]
     raws = run_models([b.model for b in built], runtime.init(None))
     pairs = list(zip(built, raws, strict=True))
 
