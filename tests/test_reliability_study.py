@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import assert_timing
 from scipy import stats
 
 from vict_mc import faults
@@ -211,6 +212,16 @@ def test_a_subset_run_writes_its_estimate_with_levels_site_year_and_drivers(fini
     assert curve["metric"] == "p2_kN" and min(curve["value"]) < 200.0 < max(curve["value"])
 
 
+def test_a_reliability_run_records_where_its_wall_time_went_beside_its_estimates(finished):
+    """Per grid point, in ``reliability.timing.json`` (``reliability.json`` stays the same
+    file byte for byte whether the run was resumed or not)."""
+    _, out, _ = finished
+    timings = json.loads((out / reliability_run.TIMING).read_text())
+    assert [t["point"] for t in timings] == [{}]
+    assert_timing(timings[0]["timing"])
+    assert "timing" not in (out / reliability_run.RESULT).read_text()
+
+
 def test_every_stored_instance_reruns_alone_from_its_u_bit_for_bit(finished):
     path, out, _ = finished
     study = load_study(path)
@@ -301,6 +312,7 @@ def test_a_reliability_run_on_dask_gives_the_same_estimate_bit_for_bit(finished,
     proc = cli("run", str(path), "--out", str(tmp_path / "dask"), "--dask", "local:2", "--quiet")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / "dask" / reliability_run.RESULT).read_text() == (clean / reliability_run.RESULT).read_text()
+    assert_timing(json.loads((tmp_path / "dask" / reliability_run.TIMING).read_text())[0]["timing"])
 
 
 @pytest.mark.slow

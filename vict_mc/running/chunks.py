@@ -8,8 +8,10 @@ the run folder, and the part files' metadata. No orchestration lives here.
 
 from __future__ import annotations
 
+import itertools
 import json
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +67,29 @@ def build_at(study: Study, i: int, u: np.ndarray, point: int = 0) -> Built:
     return _assembled(lambda: study.instance_from_u(i, u, point), lambda: Instance(i, None, study.inputs_at(u)))
 
 
+def build_batch_at(study: Study, first: int, u: np.ndarray, point: int = 0) -> list[Built]:
+    """The instances of grid point ``point`` at the rows of ``u``, numbered from ``first``, each
+    what :func:`build_at` of its row gives (realised as a batch: :meth:`Study.instances_from_u`)."""
+    return _built_rows(study, list(range(first, first + len(u))), u, point,
+                       lambda k: Instance(first + k, None, study.inputs_at(u[k])))  # fmt: skip
+
+
+def _built_rows(study: Study, numbers: list[int], u: np.ndarray, point: int, inputs_only) -> list[Built]:
+    """The instances of ``point`` at the rows of u, numbered ``numbers``, assembled;
+    ``inputs_only(k)``: row k's record where its values were refused."""
+    if len(u) == 0:
+        return []
+    with single_threaded_blas():
+        made = study.instances_from_u(numbers, u, point)
+    return [_assembled(lambda m=m: _raise_or(m), lambda k=k: inputs_only(k)) for k, m in enumerate(made)]
+
+
+def _raise_or(made: Instance | StudyError) -> Instance:
+    if isinstance(made, StudyError):
+        raise made
+    return made
+
+
 def build_with(study: Study, i: int, inputs: dict, point: int = 0, realisation: int | None = None) -> Built:
     """The instance of :meth:`Study.instance_with` (numbered i): grid point ``point`` with the
     scalar random inputs ``inputs`` and the other random blocks of instance ``realisation``,
@@ -109,25 +134,42 @@ class ChunkTables:
     instances: pd.DataFrame
     supports: pd.DataFrame | None
     histories: pd.DataFrame | None
+    seconds: dict[str, float] = field(default_factory=dict)
+    """What computing them took, by part of :data:`vict_mc.running.timing.PARTS` [s]."""
 
 
 def build_chunk(study: Study, idx: range) -> list[Built]:
-    """The instances ``idx`` built (runs in the runner's build process, or here)."""
-    return [build(study, i) for i in idx]
+    """The instances ``idx`` built (runs in the runner's build process, or here): each what
+    :func:`build` gives, realised a grid point's rows at a time from their vectors u
+    (:meth:`Study.u`, :meth:`Study.instances_from_u`)."""
+    out: list[Built] = []
+    for point, rows in itertools.groupby(idx, key=lambda i: i // study.per_point):
+        numbers = list(rows)
+        u = np.stack([study.u(i) for i in numbers])
+        out += _built_rows(study, numbers, u, point, lambda k, n=numbers: Instance(n[k], None, study.inputs(n[k])))
+    return out
 
 
 def compute_chunk(study: Study, idx: range, threads: int, built: list[Built] | None = None) -> ChunkTables:
     """Build (unless given ``built``) and run the instances ``idx`` in one batch (Taichi
-    initialised on this thread)."""
-    built = build_chunk(study, idx) if built is None else built
+    initialised on this thread). Its ``seconds`` say what building (if done here), the kernel
+    and the metrics took."""
+    t0 = time.perf_counter()
+    seconds = {}
+    if built is None:
+        built = build_chunk(study, idx)
+        seconds["build_s"] = time.perf_counter() - t0
     ok = [b for b in built if b.model is not None]
+    t1 = time.perf_counter()
     raws = dict(zip((b.instance.index for b in ok), run_models([b.model for b in ok], threads), strict=True))
+    t2 = time.perf_counter()
     rows = [tables.instance_row(b.instance.index, b.instance.inputs, b.status, b.model, raws.get(b.instance.index))
             for b in built]  # fmt: skip
     supports = [tables.support_columns(b.instance.index, b.model.supports, raws[b.instance.index]) for b in ok]
     hist = [tables.history_frame(i, r) for i, r in raws.items() if r.model.case.histories.enabled]
-    return ChunkTables(pd.DataFrame(rows), tables.concat_columns(supports) if supports else None,
-                       pd.concat(hist) if hist else None)  # fmt: skip
+    frames = (pd.DataFrame(rows), tables.concat_columns(supports) if supports else None,
+              pd.concat(hist) if hist else None)  # fmt: skip
+    return ChunkTables(*frames, seconds | {"kernel_s": t2 - t1, "metrics_s": time.perf_counter() - t2})
 
 
 def write_chunk(tables: ChunkTables, out: Path, c: int, meta: dict) -> None:
