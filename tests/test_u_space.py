@@ -113,8 +113,11 @@ def test_each_block_of_u_moves_only_its_own_input(study):
         u = u0.copy()
         u[sl[block]] += 0.7
         inst = study.instance_from_u(0, u)
-        out = {k for k, v in supports_arrays(inst).items() if not np.array_equal(v, supports_arrays(base)[k])}
-        out |= {"profile"} if not np.array_equal(profile(inst), profile(base)) else set()
+        arrays = {"profile": (profile(inst), profile(base))}
+        arrays |= {k: (v, supports_arrays(base)[k]) for k, v in supports_arrays(inst).items()}
+        # the rail's length follows the speed (the run ends a time after the defect): what lies on
+        # the stretch both rails share must not move
+        out = {k for k, (a, b) in arrays.items() if not np.array_equal(a[: min(len(a), len(b))], b[: len(a)])}
         return out | {k for k in study.random if inst.inputs[k] != base.inputs[k]}
 
     assert moved("vehicle.speed_kmh") == {"vehicle.speed_kmh"}
