@@ -345,8 +345,7 @@ def vehicle_data() -> pd.DataFrame:
         ("ChinaStar", "R = 0.42 m (contact default)", star),
         ("ChinaStar", "R = 0.525 m (VTCM_simulation)", dataclasses.replace(star, contact=Contact(R=0.525))),
     ]
-    models = [assemble(c) for *_, c in variants]
-    models = [_same_joint_place(m, models[2 * (k // 2)]) for k, m in enumerate(models)]
+    models = [assemble(c) for *_, c in variants]  # the joint in the same place of its bay whatever lc (track datum)
     rows = []
     for (car, choice, _), raw in zip(variants, run_models(models), strict=True):
         met = instance_metrics(raw)
@@ -354,19 +353,6 @@ def vehicle_data() -> pd.DataFrame:
         rows.append({"vehicle": car, "choice": choice, "carbody_accel_max_g": met["carbody_accel_max_g"]}
                     | {k: met[k] for k in keep})  # fmt: skip
     return pd.DataFrame(rows)
-
-
-def _same_joint_place(m: Model, ref: Model) -> Model:
-    """``m`` with its joint moved to ``ref``'s place on the rail: ``position_m`` counts from
-    wheelset 1's start, which moves with the car's length (lc), and where the joint lies in
-    its sleeper bay moves P1 by several per cent (reports/p1p2_sensitivity.md)."""
-    shift = (ref.x_w0[0] - m.x_w0[0]) if len(m.x_w0) == len(ref.x_w0) else 0.0
-    if abs(shift) < 1e-12:
-        return m
-    joint = m.case.irregularities[0]
-    return assemble(
-        dataclasses.replace(m.case, irregularities=(dataclasses.replace(joint, position_m=joint.position_m + shift),))
-    )
 
 
 # --- The report ----------------------------------------------------------------------------
@@ -481,10 +467,10 @@ values to the corresponding spring elements").
 ## Vehicle data: how much the unsourced choices move the results
 
 The C62A at 80 km/h over the {ANGLE_RAD:g} rad joint, run until all four wheelsets have passed it;
-the China Star power car at 200 km/h over a 0.01 rad joint. Each variant's joint is at the
-same place on the rail as the first's (`position_m` counts from wheelset 1's start, which
-moves with lc: without the move the joint's place in its sleeper bay would change, and P1
-with it, reports/p1p2_sensitivity.md).
+the China Star power car at 200 km/h over a 0.01 rad joint. Each variant's joint lies at the
+same place in its sleeper bay (defects are placed in track coordinates from a sleeper of the
+grid, docs/model.md), so what moves P1 is the choice alone, not where the joint falls
+(reports/p1p2_sensitivity.md).
 
 {nl.join(v_rows)}
 

@@ -72,13 +72,18 @@ RC = {
 GREY = "#999999"
 """A neutral grey beside the palette (its yellow is too pale for a line on white)."""
 
+TOL = {"indigo": "#332288", "wine": "#882255", "green": "#117733", "olive": "#999933"}
+"""Four colours of Paul Tol's colour-blind-safe qualitative scheme (SRON technical note
+SRON/EPS/TN/09-002, "Colour Schemes"), for the forces group's metrics beyond Okabe & Ito's eight."""
+
 METRIC_COLORS = {
     "p1_kN": OKABE_ITO[0], "p2_kN": OKABE_ITO[1], "p1_time_ms": OKABE_ITO[0], "p2_time_ms": OKABE_ITO[1],
     "force_max_kN": OKABE_ITO[7], "force_min_kN": OKABE_ITO[5], "pad_force_max_kN": OKABE_ITO[2],
     "rail_seat_force_max_kN": OKABE_ITO[4], "ballast_force_max_kN": OKABE_ITO[3], "subgrade_force_max_kN": GREY,
     "contact_loss_ms": OKABE_ITO[7], "wheelset_accel_max_g": OKABE_ITO[2], "rail_accel_max_g": OKABE_ITO[3],
     "sleeper_accel_max_g": OKABE_ITO[4], "ballast_accel_max_g": OKABE_ITO[5], "carbody_accel_max_g": OKABE_ITO[7],
-    "rail_deflection_max_mm": OKABE_ITO[2],
+    "rail_deflection_max_mm": OKABE_ITO[2], "force_q99_kN": TOL["wine"], "force_q999_kN": TOL["indigo"],
+    "p1_max_kN": TOL["green"], "p2_max_kN": TOL["olive"],
 }  # fmt: skip
 """One colour per metric in every figure: P1 always blue and P2 always vermillion (and their
 times with them); within a metric group (forces, accelerations) no two metrics share one."""
