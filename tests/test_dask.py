@@ -258,6 +258,7 @@ def test_external_scheduler_and_worker(reference, external_cluster, tmp_path):
     pd.testing.assert_frame_equal(table(local), table(out))  # chunks of 4 here, of 3 in-process
 
 
+@pytest.mark.slow
 def test_client_killed_mid_run_resumes(reference, external_cluster, tmp_path):
     """The client dies while chunk 3 runs; running again skips the finished chunks."""
     path, local = reference
