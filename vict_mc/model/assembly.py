@@ -180,15 +180,20 @@ def geometry(case: Case) -> tuple[np.ndarray, float, float]:
     run = solver.run_distance_m
     if run is None:
         last = irr.last_defect_travel(case.irregularities)
-        after = max(solver.after_defect_m, case.vehicle.v * case.metrics.record_post_ms * 1e-3)
         if last is not None:
-            run = max(last + after + offsets[-4], 0.5)
+            run = max(last + _past_defect(case) + offsets[-4], 0.5)
         else:
             run = NO_DEFECT_RUN_M if case.irregularities else SMOOTH_RUN_M
     spacing = case.track.spacing_m
     x1 = (math.ceil((solver.margin_m + offsets[-1]) / spacing - 0.5 - 1e-9) + 0.5) * spacing  # the origin
     x_w0 = x1 - np.array(offsets)
     return x_w0, run, x1 + run + solver.margin_m
+
+
+def _past_defect(case: Case) -> float:
+    """How far a wheelset runs past a defect for its P1 and P2 windows to be recorded [m]: the
+    longer of ``after_defect_m`` and ``metrics.record_post_ms`` of travel."""
+    return max(case.solver.after_defect_m, case.vehicle.v * case.metrics.record_post_ms * 1e-3)
 
 
 def defect_coverage(case: Case) -> tuple[int, int, float] | None:
@@ -203,8 +208,7 @@ def defect_coverage(case: Case) -> tuple[int, int, float] | None:
     if last is None:
         return None
     _, run, _ = geometry(case)
-    after = max(case.solver.after_defect_m, case.vehicle.v * case.metrics.record_post_ms * 1e-3)
-    needed = last + np.asarray(case.wheel_offsets) + after  # wheelset j's travel to have passed
+    needed = last + np.asarray(case.wheel_offsets) + _past_defect(case)  # wheelset j's travel to have passed
     return int((needed <= run + 1e-9).sum()), len(needed), float(needed.max())
 
 

@@ -176,7 +176,7 @@ def _site_year(estimates: list[dict], study, table: Callable) -> list[str]:
                 "impacts only, not those of the vehicle's other wheels (see the reliability guide)."]  # fmt: skip
     note = limits.coverage_note(study.reliability, study.defect_coverage())
     if note:
-        out += ["", f"- The limit on {note}: these probabilities cover those wheelsets' impacts only."]
+        out += ["", f"- Here {note}; these probabilities cover those wheelsets' impacts only."]
     broken = [e for e in estimates if not e["site_year"].get("monotone_check", {"holds": True})["holds"]]
     if broken:
         out += ["", f"- The monotonicity check failed at {len(broken)} grid point(s): there the site-year "
