@@ -411,8 +411,9 @@ def test_on_the_vict_model_the_site_year_risk_agrees_with_a_brute_force_nested_m
 @pytest.mark.slow
 def test_a_grid_point_whose_instances_all_fail_stops_the_run_with_one_line_naming_their_status(tmp_path):
     path = study_file(tmp_path)
-    path.write_text(path.read_text().replace("margin_m = 3.0", "margin_m = 3.0\nafter_defect_m = 0.05"))
+    # a run that ends before the joint: every instance is warned "defect not reached", no P2
+    path.write_text(path.read_text().replace("margin_m = 3.0", "margin_m = 3.0\nrun_distance_m = 1.0"))
     proc = cli("run", str(path), "--out", str(tmp_path / "out"), "--quiet")
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr[-2000:]
     assert "level 0: more than 36 of 40 values are +inf or NaN" in proc.stderr
-    assert "the most common status of its instances: 'warning: P2 window not recorded' (" in proc.stderr
+    assert "the most common status of its instances: 'warning: defect not reached' (40 of them)" in proc.stderr
