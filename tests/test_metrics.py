@@ -807,3 +807,19 @@ def test_at_high_speed_p1_passes_over_the_shoulder_of_the_rise_to_the_contact_pe
     peaks, _ = signal.find_peaks(first_ms)
     assert len(peaks) >= 2 and first_ms[peaks[0]] < imp.p1  # a shoulder comes first
     assert imp.p1 == first_ms.max() and 0.4e-3 < imp.p1_time < 1e-3
+
+
+def test_a_runs_passages_table_holds_each_counted_meeting_and_the_wheels_p1_is_their_largest(tmp_path):
+    """Issue 28.2: the per-passage values in the run folder (``passages.parquet``)."""
+    import vict_mc as vm
+
+    path = tmp_path / "flat.toml"
+    path.write_text(
+        '[study]\nname = "flat"\n[vehicle]\npreset = "C62A"\n[track]\npreset = "zhai1997"\n[solver]\nmargin_m = 3.0\n'
+        '[[irregularity]]\nkind = "wheel_flat"\nlength_m = 0.05\nposition_m = 0.5\npassages = 2\n'
+    )
+    table = vm.run(vm.load_study(path), out=tmp_path / "out", quiet=True)
+    passages = vm.open_run(tmp_path / "out").passages
+    assert list(passages["passage"]) == [1, 2] and set(passages["wheel"]) == {1}
+    assert (passages["instance"] == 0).all() and np.isfinite(passages[["p1_kN", "p2_kN"]].to_numpy()).all()
+    assert table.loc[0, "p1_w1_kN"] == passages["p1_kN"].max() and table.loc[0, "p2_w1_kN"] == passages["p2_kN"].max()

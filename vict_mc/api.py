@@ -304,6 +304,13 @@ class Run:
         return results.read_dataset(self.path / "supports.parquet")
 
     @functools.cached_property
+    def passages(self) -> pd.DataFrame:
+        """``passages.parquet``: P1 and P2 of each counted meeting of a wheel with the first
+        discrete defect (a wheel flat's turns, each wheelset over a joint); empty without one."""
+        where = self.path / "passages.parquet"
+        return results.read_dataset(where) if where.exists() else pd.DataFrame()
+
+    @functools.cached_property
     def histories(self) -> pd.DataFrame:
         """``histories.parquet`` (empty if the study kept none)."""
         where = self.path / "histories.parquet"

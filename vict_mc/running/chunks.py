@@ -136,6 +136,8 @@ class ChunkTables:
     histories: pd.DataFrame | None
     seconds: dict[str, float] = field(default_factory=dict)
     """What computing them took, by part of :data:`vict_mc.running.timing.PARTS` [s]."""
+    passages: pd.DataFrame | None = None
+    """``passages.parquet``'s rows: P1 and P2 of each counted meeting of a wheel with the defect."""
 
 
 def build_chunk(study: Study, idx: range) -> list[Built]:
@@ -167,9 +169,11 @@ def compute_chunk(study: Study, idx: range, threads: int, built: list[Built] | N
             for b in built]  # fmt: skip
     supports = [tables.support_columns(b.instance.index, b.model.supports, raws[b.instance.index]) for b in ok]
     hist = [tables.history_frame(i, r) for i, r in raws.items() if r.model.case.histories.enabled]
+    passages = [row for i, r in raws.items() for row in tables.passage_rows(i, r)]
     frames = (pd.DataFrame(rows), tables.concat_columns(supports) if supports else None,
               pd.concat(hist) if hist else None)  # fmt: skip
-    return ChunkTables(*frames, seconds | {"kernel_s": t2 - t1, "metrics_s": time.perf_counter() - t2})
+    return ChunkTables(*frames, seconds | {"kernel_s": t2 - t1, "metrics_s": time.perf_counter() - t2},
+                       pd.DataFrame(passages) if passages else None)  # fmt: skip
 
 
 def write_chunk(tables: ChunkTables, out: Path, c: int, meta: dict) -> None:
@@ -179,6 +183,9 @@ def write_chunk(tables: ChunkTables, out: Path, c: int, meta: dict) -> None:
     if tables.supports is not None:
         units = {"units": results.units_json(tables.supports, "sleeper")}
         results.write_table_atomic(tables.supports, results.part_path(out / "supports.parquet", c), meta | units)
+    if tables.passages is not None:
+        units = {"units": results.units_json(tables.passages)}
+        results.write_table_atomic(tables.passages, results.part_path(out / "passages.parquet", c), meta | units)
     kill_point(f"parts:{c}")
     units = {"units": results.units_json(tables.instances)}
     results.write_table_atomic(tables.instances, results.part_path(out / "instances.parquet", c), meta | units)

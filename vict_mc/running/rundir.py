@@ -38,7 +38,7 @@ from . import results
 
 MARKER = ".vict-mc-run"
 MANIFEST = "run.json"
-TABLES = ("instances.parquet", "supports.parquet", "histories.parquet")
+TABLES = ("instances.parquet", "supports.parquet", "passages.parquet", "histories.parquet")
 U_TABLE, RELIABILITY_STATE, RELIABILITY_RESULT = "u.parquet", "reliability", "reliability.json"
 """What a reliability run adds (:mod:`vict_mc.running.reliability_run`): its instances' u, the
 estimator's state per grid point and the estimates."""

@@ -1,5 +1,6 @@
 """The run folder's tables, row by row: one instance's row of ``instances.parquet``, its
-sleepers' rows of ``supports.parquet`` and its rows of ``histories.parquet``.
+sleepers' rows of ``supports.parquet``, its passages' rows of ``passages.parquet`` and its
+rows of ``histories.parquet``.
 
 The orchestration (:mod:`vict_mc.running.runner`), a single re-run (:mod:`vict_mc.running.rerun`) and the Python
 interface (:mod:`vict_mc.api`) all build their tables here, so the schema is written once.
@@ -137,3 +138,10 @@ def history_frame(index: int, raw: RawResult) -> pd.DataFrame:
         cols[f"ballast_force_kN_{tag}"] = probe["ballast_force"] / 1e3
         cols[f"probe_s_m_{tag}"] = np.full(len(raw.t_hist), x - m.x_w0[0])
     return pd.DataFrame(cols)
+
+
+def passage_rows(index: int, raw: RawResult) -> list[dict[str, Any]]:
+    """The rows of ``passages.parquet`` of one instance: P1 and P2 of every counted meeting of
+    a wheel with the first discrete defect (:func:`vict_mc.engine.metrics.passage_impacts`: a
+    wheel flat's turns, or each wheelset over a joint), ``instance`` first."""
+    return [{"instance": index} | row for row in metrics.passage_impacts(raw)]
