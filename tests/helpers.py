@@ -3,6 +3,22 @@
 
 from vict_mc.model.params import Case, Solver, track_preset, vehicle_preset
 
+MINIMAL_STUDY = """\
+[study]
+name = "t"
+[vehicle]
+preset = "C62A"
+[track]
+preset = "zhai1997"
+[solver]
+margin_m = 3.0
+[[irregularity]]
+kind = "dipped_joint"
+angle_rad = 0.02
+position_m = 1.5
+"""
+"""The smallest valid study file: the C62A over a 0.02 rad dipped joint on the Table 2 track."""
+
 
 def make_case(speed_kmh=80.0, irregularities=(), solver=None, **kw) -> Case:
     """A Table 2 / C62A case; small by default (short run, 3 m margins)."""

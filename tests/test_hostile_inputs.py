@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import MINIMAL_STUDY
 from test_faults import small_study
 
 from vict_mc.cli import main
@@ -134,20 +135,7 @@ def test_a_run_folder_named_through_a_link_is_still_a_run_folder(finished_run, t
 
 # ---- study files that would hang ---------------------------------------------------------------------
 
-GOOD = """\
-[study]
-name = "t"
-[vehicle]
-preset = "C62A"
-[track]
-preset = "zhai1997"
-[solver]
-margin_m = 3.0
-[[irregularity]]
-kind = "dipped_joint"
-angle_rad = 0.02
-position_m = 1.5
-"""
+GOOD = MINIMAL_STUDY
 HANG_GUARD_S = 30
 """Only a guard against a hang: each of these is refused in milliseconds once imported (the
 issue's claim of under 5 s is measured, not asserted, on a shared and loaded machine)."""

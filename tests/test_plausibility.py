@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import MINIMAL_STUDY
 
 from vict_mc.design.study import StudyError, load_study
 from vict_mc.model import irregularity as irr
@@ -188,20 +189,7 @@ def test_the_studies_load_and_their_distributions_tails_lie_within_the_bounds(pa
 
 # --- the study layer: one line naming the file and the key -------------------------------------
 
-STUDY = """
-[study]
-name = "t"
-[vehicle]
-preset = "C62A"
-[track]
-preset = "zhai1997"
-[solver]
-margin_m = 3.0
-[[irregularity]]
-kind = "dipped_joint"
-angle_rad = 0.02
-position_m = 1.5
-"""
+STUDY = "\n" + MINIMAL_STUDY
 
 
 def _study_error(tmp_path: Path, old: str, new: str) -> StudyError:

@@ -8,24 +8,12 @@ import textwrap
 
 import pandas as pd
 import pytest
+from helpers import MINIMAL_STUDY
 
 from vict_mc.cli import main
 from vict_mc.design.study import StudyError, load_study
 
-GOOD = """
-[study]
-name = "t"
-[vehicle]
-preset = "C62A"
-[track]
-preset = "zhai1997"
-[solver]
-margin_m = 3.0
-[[irregularity]]
-kind = "dipped_joint"
-angle_rad = 0.02
-position_m = 1.5
-"""
+GOOD = "\n" + MINIMAL_STUDY
 
 
 def write(tmp_path, text, name="s.toml"):

@@ -194,20 +194,6 @@ def _validate(args) -> int:
     return 0
 
 
-def _print_random_inputs(study) -> None:
-    """Every random input with its coordinates of u and its distribution (``vict-mc validate``)."""
-    from .design.random_inputs import random_inputs
-
-    rows = random_inputs(study)
-    if not rows:
-        print("  random inputs: none")
-        return
-    print(f"  random inputs ({len(rows)}; u of {study.layout(0).d} coordinates):")
-    width = max(len(r["input"]) for r in rows)
-    for r in rows:
-        print(f"    {r['input']:<{width}}  {r['u']:<14} {r['scope']:<5} {r['distribution']}")
-
-
 def _rerun(args) -> int:
     from .running import rerun
 
